@@ -13,6 +13,12 @@ In this experiment x = ΔR = R_comparison − R_reference and the "yes" answer o
 ΔR and eq. (19) is positive; the PSE is the same either way. The task is yes/no (the answer is
 "comparison more convex" or not), not 2AFC: γ is a lower asymptote from lapses, not 0.5.
 
+Two engines fit it (``FitOptions.engine``): ``"ml"``, the maximum-likelihood fit here (the
+default, the one that reproduces Table I), and ``"psignifit"``, psignifit 4's Bayesian fit
+(:mod:`mmt.lab.psychometric_psignifit`, an optional dependency imported only when chosen).
+Both give α, β (and γ, λ) of *this* parametrisation, so PSE and JND come from the same
+eqs. (18), (19) whichever engine fitted them.
+
 Degenerate data (every answer the same, or perfectly separated levels: the per-subject fits
 of the paper's Table II hit both) have no finite maximum. The fit is then bounded — α within
 one stimulus span beyond the tested levels, β ≥ ``min_scale_frac`` × the span — and the result
@@ -31,15 +37,17 @@ Examples
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import optimize, special
 
-__all__ = ["SIGMOIDS", "FitOptions", "FitResult", "Bootstrap", "fit", "bootstrap",
-           "sigmoid", "sigmoid_inverse", "psi", "deviance"]
+__all__ = ["SIGMOIDS", "ENGINES", "FitOptions", "FitResult", "Credible", "EngineUnavailable",
+           "Bootstrap", "fit", "bootstrap", "pse_jnd", "sigmoid", "sigmoid_inverse", "psi",
+           "deviance"]
 
 SIGMOIDS = ("logistic", "gauss", "gumbel", "weibull")
+ENGINES = ("ml", "psignifit")
 _EPS = 1e-12
 
 
@@ -87,7 +95,9 @@ class FitOptions:
 
     ``gamma``/``lam``: a number fixes the guess / lapse rate; ``None`` frees it within
     [0, ``lapse_max``]. ``min_scale_frac``: lower bound of β as a fraction of the stimulus span
-    (only active for degenerate data).
+    (only active for degenerate data; the ML engine only). ``engine``: ``"ml"`` (maximum
+    likelihood, the default) or ``"psignifit"`` (psignifit 4, see
+    :mod:`mmt.lab.psychometric_psignifit` for what differs).
     """
 
     sigmoid: str = "logistic"
@@ -95,8 +105,12 @@ class FitOptions:
     lam: float | None = 0.0
     lapse_max: float = 0.1
     min_scale_frac: float = 0.01
+    engine: str = "ml"
 
     def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise ValueError(f"unknown fit engine {self.engine!r}: use one of "
+                             f"{', '.join(ENGINES)}")
         if self.sigmoid not in SIGMOIDS:
             raise ValueError(f"unknown sigmoid {self.sigmoid!r}: use one of "
                              f"{', '.join(SIGMOIDS)}")
@@ -108,9 +122,30 @@ class FitOptions:
             raise ValueError("lapse_max must be in (0, 0.5)")
 
 
+class EngineUnavailable(ValueError):
+    """The chosen fit engine's package is not installed; the message is one line."""
+
+
+@dataclass(frozen=True)
+class Credible:
+    """Credible intervals of PSE and JND from a Bayesian engine's posterior.
+
+    ``level`` is the posterior mass inside each interval (0.95: the 2.5 and 97.5 percentiles).
+    """
+
+    level: float
+    pse_ci: tuple[float, float]
+    jnd_ci: tuple[float, float]
+
+
 @dataclass(frozen=True)
 class FitResult:
-    """A fitted psychometric function and what eqs. (18), (19) make of it."""
+    """A fitted psychometric function and what eqs. (18), (19) make of it.
+
+    ``engine`` says which engine fitted it; ``credible`` holds the psignifit engine's
+    posterior intervals (``None`` for the ML engine, whose intervals come from
+    :func:`bootstrap`).
+    """
 
     sigmoid: str
     alpha: float
@@ -126,6 +161,8 @@ class FitResult:
     levels: np.ndarray = field(repr=False)
     yes: np.ndarray = field(repr=False)
     trials: np.ndarray = field(repr=False)
+    engine: str = "ml"
+    credible: Credible | None = None
 
     def predict(self, x: np.ndarray | float) -> np.ndarray:
         return psi(self.sigmoid, x, self.alpha, self.beta, self.gamma, self.lam)
@@ -161,25 +198,44 @@ def _prepare(x, k, n) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def fit(x, k, n, options: FitOptions | None = None, *,
         start: tuple[float, ...] | None = None) -> FitResult:
-    """Maximum-likelihood fit of eq. (16) to ``k`` yes-answers of ``n`` trials at levels ``x``.
+    """Fit eq. (16) to ``k`` yes-answers of ``n`` trials at levels ``x``.
+
+    By maximum likelihood (``options.engine == "ml"``, the default) or by psignifit 4
+    (``"psignifit"``: the MAP estimate, with credible intervals in ``FitResult.credible``).
 
     Raises
     ------
     ValueError
         For malformed data (shapes, negative counts, fewer than two levels) or a ``weibull``
         fit with non-positive levels. Degenerate data are *not* an error (see module doc).
+    EngineUnavailable
+        ``engine="psignifit"`` without psignifit installed (a ``ValueError``).
 
+    Notes
+    -----
     ``start`` (α, β[, γ][, λ]) skips the grid search and the slow polish: the bootstrap starts
-    each refit from the original fit, which is near its optimum.
+    each refit from the original fit, which is near its optimum (the ML engine only).
     """
     opt = options or FitOptions()
     x, k, n = _prepare(x, k, n)
     name = opt.sigmoid
+    if name == "weibull" and np.any(x <= 0):
+        raise ValueError("the weibull sigmoid needs positive stimulus levels; use gumbel "
+                         "for signed ones such as ΔR")
+    if opt.engine == "psignifit":
+        # Imported here so that the package, and the ML engine, work without psignifit.
+        from .psychometric_psignifit import fit_psignifit
+
+        post = fit_psignifit(x, k, n, opt)
+        # "Degenerate" is a property of the data — the likelihood has no finite maximum — so
+        # the cheap ML fit decides it for both engines; psignifit's priors fall to zero at its
+        # grid's edges, so its own edge test alone misses e.g. separated data.
+        ml = fit(x, k, n, replace(opt, engine="ml"))
+        return _result(name, post.alpha, post.beta, post.gamma, post.lam, x, k, n,
+                       post.degenerate or ml.degenerate, engine="psignifit",
+                       credible=post.credible)
     span = float(x.max() - x.min())
     if name == "weibull":
-        if np.any(x <= 0):
-            raise ValueError("the weibull sigmoid needs positive stimulus levels; use gumbel "
-                             "for signed ones such as ΔR")
         a_lo, a_hi = float(x.min()) / 10.0, float(x.max()) * 10.0
         b_lo, b_hi = 0.1, 50.0
     else:
@@ -216,13 +272,28 @@ def fit(x, k, n, options: FitOptions | None = None, *,
     lb = theta[1]
     degenerate = bool(lb <= bounds[1][0] + 1e-6 or lb >= bounds[1][1] - 1e-6
                       or a <= a_lo + 1e-6 * span or a >= a_hi - 1e-6 * span)
+    return _result(name, a, b, g, lam, x, k, n, degenerate)
+
+
+def pse_jnd(name: str, alpha: float, beta: float) -> tuple[float, float]:
+    """Eq. (18) PSE = F⁻¹(0.5) and eq. (19) JND = (F⁻¹(0.75) − F⁻¹(0.25)) / 2 of F(·; α, β)."""
+    return (sigmoid_inverse(name, 0.5, alpha, beta),
+            (sigmoid_inverse(name, 0.75, alpha, beta)
+             - sigmoid_inverse(name, 0.25, alpha, beta)) / 2.0)
+
+
+def _result(name: str, a: float, b: float, g: float, lam: float, x: np.ndarray, k: np.ndarray,
+            n: np.ndarray, degenerate: bool, engine: str = "ml",
+            credible: Credible | None = None) -> FitResult:
+    # One constructor for both engines: PSE, JND, deviance and likelihood are computed the
+    # same way whichever engine found α, β, γ, λ.
     p = psi(name, x, a, b, g, lam)
+    pse, jnd = pse_jnd(name, a, b)
     return FitResult(
-        sigmoid=name, alpha=a, beta=b, gamma=g, lam=lam,
-        pse=sigmoid_inverse(name, 0.5, a, b),
-        jnd=(sigmoid_inverse(name, 0.75, a, b) - sigmoid_inverse(name, 0.25, a, b)) / 2.0,
+        sigmoid=name, alpha=a, beta=b, gamma=g, lam=lam, pse=pse, jnd=jnd,
         deviance=deviance(p, k, n), log_likelihood=_loglik(p, k, n),
         n_trials=int(n.sum()), degenerate=degenerate, levels=x, yes=k, trials=n,
+        engine=engine, credible=credible,
     )
 
 
@@ -306,11 +377,16 @@ def bootstrap(result: FitResult, runs: int = 999, seed: int = 0, level: float = 
               options: FitOptions | None = None) -> Bootstrap:
     """Draw ``runs`` data sets from the fitted ψ (same levels and trial counts), refit each.
 
-    Seeded: same ``seed``, same intervals.
+    Seeded: same ``seed``, same intervals. The refits use the ML engine: a psignifit fit has
+    its credible intervals already (``FitResult.credible``), and ``runs`` psignifit refits
+    would take ``runs`` × a quarter second.
     """
     if runs < 1:
         raise ValueError("bootstrap runs must be positive")
     opt = options or FitOptions(sigmoid=result.sigmoid)
+    if opt.engine != "ml":
+        raise ValueError(f"the bootstrap refits with the ml engine; the {opt.engine} engine "
+                         f"reports its own intervals")
     rng = np.random.default_rng(seed)
     p = result.predict(result.levels)
     n = result.trials.astype(int)

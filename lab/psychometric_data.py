@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from .psychometric import Bootstrap, FitOptions, FitResult, bootstrap, fit
+from .psychometric import Bootstrap, EngineUnavailable, FitOptions, FitResult, bootstrap, fit
 
 __all__ = ["DataError", "Counts", "load_counts", "table_counts", "fit_counts",
            "ConditionFit", "analyse", "compare_subjects", "markdown_tables", "csv_tables"]
@@ -159,10 +159,36 @@ def fit_counts(c: Counts, options: FitOptions | None = None) -> FitResult:
 
 @dataclass
 class ConditionFit:
+    """A pooled fit of one condition and its intervals.
+
+    ``boot`` is the ML engine's parametric bootstrap (``None`` when not run, and always for the
+    psignifit engine, whose intervals are ``fit.credible``).
+    """
+
     name: str
     counts: Counts
     fit: FitResult
     boot: Bootstrap | None
+
+    def intervals(self) -> dict[str, Any] | None:
+        """The ``ci`` entry of :meth:`as_dict`: one shape for both engines.
+
+        Returns
+        -------
+        dict or None
+            ``level``, ``runs`` (bootstrap runs; ``None`` for a posterior), ``pse_mm``,
+            ``jnd_mm`` ([low, high]) and ``method`` ("bootstrap" or "posterior"); ``None``
+            without intervals.
+        """
+        if self.boot is not None:
+            b = self.boot
+            return {"level": b.level, "runs": b.runs, "pse_mm": list(b.pse_ci),
+                    "jnd_mm": list(b.jnd_ci), "method": "bootstrap"}
+        c = self.fit.credible
+        if c is not None:
+            return {"level": c.level, "runs": None, "pse_mm": list(c.pse_ci),
+                    "jnd_mm": list(c.jnd_ci), "method": "posterior"}
+        return None
 
     def as_dict(self) -> dict[str, Any]:
         f, c = self.fit, self.counts
@@ -170,32 +196,43 @@ class ConditionFit:
             "pse_mm": f.pse, "jnd_mm": f.jnd,
             "weber": f.jnd / c.r_ref_mm if math.isfinite(c.r_ref_mm) else None,
             "alpha": f.alpha, "beta": f.beta, "gamma": f.gamma, "lambda": f.lam,
-            "sigmoid": f.sigmoid, "deviance": f.deviance, "trials": f.n_trials,
-            "degenerate": f.degenerate,
+            "sigmoid": f.sigmoid, "engine": f.engine, "deviance": f.deviance,
+            "trials": f.n_trials, "degenerate": f.degenerate,
             "levels": [{"delta_r_mm": float(x), "trials": int(n), "more_convex": int(k)}
                        for x, n, k in zip(c.delta_r_mm, c.trials, c.more_convex, strict=True)],
-            "ci": {},
+            "ci": self.intervals() or {},
         }
         if self.boot is not None:
-            b = self.boot
-            out["ci"] = {"level": b.level, "runs": b.runs, "pse_mm": list(b.pse_ci),
-                         "jnd_mm": list(b.jnd_ci)}
-            out["deviance_p"] = b.deviance_p
+            out["deviance_p"] = self.boot.deviance_p
         return out
 
 
 def analyse(pooled: dict[str, Counts], options: FitOptions | None = None, runs: int = 999,
             seed: int = 0, r_ref_mm: float | None = None) -> dict[str, ConditionFit]:
-    """Pooled fit per condition with a parametric bootstrap (``runs`` = 0: none)."""
+    """Pooled fit per condition with a parametric bootstrap (``runs`` = 0: none).
+
+    With the psignifit engine there is no bootstrap (``runs`` is ignored): the intervals are
+    psignifit's credible intervals, always reported (see :meth:`ConditionFit.intervals`).
+
+    Raises
+    ------
+    DataError
+        A condition that cannot be fitted (the message names it).
+    EngineUnavailable
+        The chosen engine is not installed (one line, not tied to a condition).
+    """
     out = {}
+    ml = (options or FitOptions()).engine == "ml"
     for i, (name, counts) in enumerate(sorted(pooled.items())):
         if r_ref_mm is not None:
             counts.r_ref_mm = r_ref_mm
         try:
             f = fit_counts(counts, options)
+        except EngineUnavailable:
+            raise
         except ValueError as err:
             raise DataError(f"condition {name}: {err}") from None
-        boot = bootstrap(f, runs, seed=seed + i, options=options) if runs > 0 else None
+        boot = bootstrap(f, runs, seed=seed + i, options=options) if runs > 0 and ml else None
         out[name] = ConditionFit(name, counts, f, boot)
     return out
 
@@ -221,6 +258,8 @@ def compare_subjects(per_subject: dict[str, dict[str, Counts]], a: str, b: str,
                 continue
             try:
                 f = fit_counts(counts, options)
+            except EngineUnavailable:
+                raise
             except ValueError as err:
                 raise DataError(f"subject {sub}, condition {cond}: {err}") from None
             rows.setdefault(sub, {})[cond] = f
