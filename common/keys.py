@@ -67,6 +67,11 @@ class Keys:
         """anyone → slave: the environment for the next stimulus."""
         return f"{self.prefix}/slave/env"
 
+    @property
+    def button(self) -> str:
+        """master → lab console: the device button (:class:`~mmt.common.messages.Button`)."""
+        return f"{self.prefix}/master/button"
+
     def alive(self, role: str) -> str:
         """The liveliness token a ``role`` process holds while it runs."""
         return f"{self.prefix}/alive/{role}"

@@ -30,6 +30,7 @@ __all__ = [
     "State",
     "Estimate",
     "Env",
+    "Button",
     "Message",
     "MessageError",
     "encode",
@@ -126,9 +127,23 @@ class Env(Message):
     wall_height: float
 
 
+@dataclass(frozen=True, slots=True)
+class Button(Message):
+    """master → lab console: the haptic device's button, on every change and as a heartbeat.
+
+    ``presses`` counts the presses (debounced rising edges) since the master started, so a
+    receiver that missed a sample, or got one twice, still counts each press exactly once.
+    """
+
+    KIND: ClassVar[str] = "button"
+    pressed: bool
+    presses: int
+
+
 M = TypeVar("M", bound=Message)
 
-_KINDS: dict[str, type[Message]] = {cls.KIND: cls for cls in (Cmd, State, Estimate, Env)}
+_KINDS: dict[str, type[Message]] = {cls.KIND: cls for cls in (Cmd, State, Estimate, Env,
+                                                               Button)}
 _FIELDS: dict[type[Message], tuple[tuple[str, Any], ...]] = {
     cls: tuple((f.name, f.type) for f in fields(cls)) for cls in _KINDS.values()
 }
@@ -187,7 +202,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "center": (-10.0, 10.0), "a": (-10.0, 10.0), "b": (-10.0, 10.0), "r": (-10.0, 10.0),
     "force": (-1000.0, 1000.0), "probe_radius": (0.0, 1.0), "radius": (1e-6, 10.0),
     "arc_length": (1e-6, 10.0), "wall_height": (0.0, 10.0), "seq": (0, 2**63),
-    "samples": (0, 2**63), "contact": (0, 3), "r_std": (-1.0, 10.0),
+    "samples": (0, 2**63), "contact": (0, 3), "r_std": (-1.0, 10.0), "presses": (0, 2**63),
 }
 # Fields a message may lack on the wire (added after version 1 was fixed): their defaults.
 _DEFAULTS: dict[type[Message], dict[str, Any]] = {

@@ -30,7 +30,7 @@ from mmt.common.ports import loopback_endpoint
 from mmt.slave.remote import env_from_arc
 
 from .children import Child
-from .experiment import CHECK_EVERY, Protocol, Trial, TrialResult
+from .experiment import CHECK_EVERY, Condition, Protocol, Trial, TrialResult
 from .observer import ObserverParams, SensoryNoise, decide, perceive
 from .report import load_master_csv
 
@@ -89,26 +89,35 @@ class LiveLab:
             child.stop()
         self._children.clear()
 
-    def _explore(self, trial: Trial, params: ObserverParams, arc: Arc, seed: int,
-                 index: int) -> dict[str, np.ndarray]:
-        proto = self.proto
-        cond = proto.condition(trial.condition)
+    def publish_env(self, arc: Arc) -> int:
+        """Put ``arc`` on the slave as a new stimulus (a new ``env_id``); returns the id."""
         self._env_id += 1
         self._session.put(self.keys.env, encode(env_from_arc(arc, self._env_id,
                                                              seq=self._env_id)))
-        time.sleep(0.05)  # the slave applies it on its next tick
-        rec_dir = self.dir / f"s{trial.subject}-t{trial.trial}-{index}"
-        rec_dir.mkdir(parents=True, exist_ok=True)
-        est = cond.estimator
+        return self._env_id
+
+    def master_args(self, cond: Condition) -> list[str]:
+        """``mmt-master`` options of ``cond``: its endpoint, mode and estimator settings."""
         args = ["-e", self.endpoints[cond.name], *ISOLATED, "--session", self.keys.session,
-                "--render", cond.mode, "--speed", f"{params.speed}m/s",
-                "--press", f"{params.press_force}N", "--seed", str(seed % 2**31),
-                "--arc-length", f"{proto.arc_length}m",
-                "--duration", f"{proto.max_explore}s", "--record", str(rec_dir)]
+                "--render", cond.mode, "--arc-length", f"{self.proto.arc_length}m"]
+        est = cond.estimator
         for key, flag in (("delta", "--delta"), ("lambda_before", "--lambda-before"),
                           ("lambda_after", "--lambda-after")):
             if key in est:
                 args += [flag, str(est[key])]
+        return args
+
+    def _explore(self, trial: Trial, params: ObserverParams, arc: Arc, seed: int,
+                 index: int) -> dict[str, np.ndarray]:
+        proto = self.proto
+        cond = proto.condition(trial.condition)
+        self.publish_env(arc)
+        time.sleep(0.05)  # the slave applies it on its next tick
+        rec_dir = self.dir / f"s{trial.subject}-t{trial.trial}-{index}"
+        rec_dir.mkdir(parents=True, exist_ok=True)
+        args = [*self.master_args(cond), "--speed", f"{params.speed}m/s",
+                "--press", f"{params.press_force}N", "--seed", str(seed % 2**31),
+                "--duration", f"{proto.max_explore}s", "--record", str(rec_dir)]
         master = Child("mmt.master", args, rec_dir / "master.log")
         try:
             master.wait_ready()

@@ -3,6 +3,7 @@
 Subcommands::
 
     mmt-lab run [EXPERIMENT.toml] --out trials.csv [--resume] [--live] [--processes N]
+    mmt-lab run [EXPERIMENT.toml] --out trials.csv --observer human [--device omni] [--subject N]
     mmt-lab fit trials.csv|counts.csv [--sigmoid logistic] [--lapse free] [--bootstrap 999]
     mmt-lab compare trials.csv [--a mmt_100ms --b direct_0ms] [--paired]
     mmt-lab plot trials.csv|counts.csv --out figures/ [--exploration]
@@ -86,6 +87,19 @@ def build_parser() -> ArgumentParser:
     r.add_argument("--live", action="store_true",
                    help="run over real mmt-slave / mmt-netem / mmt-master processes and Zenoh")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    h = r.add_argument_group("human observer")
+    h.add_argument("--observer", choices=("sim", "human"), default="sim",
+                   help="sim: simulated observers (default); human: a person at a haptic "
+                        "device answers at the console (real processes, as --live)")
+    h.add_argument("--device", choices=("omni", "forcedimension", "sim"),
+                   help="the person's device (human only; default omni, the paper's; sim: the "
+                        "simulated hand, to try the flow without hardware)")
+    h.add_argument("--subject", type=int,
+                   help="human only: run this subject's trials only (default: every subject "
+                        "in turn)")
+    h.add_argument("--min-explore", type=quantity("duration"), default=0.5,
+                   help="human only: ignore switches sooner than this after a stimulus "
+                        "appears (default 500ms)")
     f = sub.add_parser("fit", help="pooled psychometric fits per condition (Table I)")
     f.add_argument("data", type=Path, help="trial CSV or condition,delta_r_mm,trials,more_convex")
     _add_fit_options(f)
@@ -203,7 +217,13 @@ def cmd_run(args: Any) -> int:
         "scale": args.scale, "seed": args.seed,
         "conditions": args.conditions.split(",") if args.conditions else None,
     }
+    if args.observer != "human" and (args.device or args.subject is not None):
+        fail("mmt-lab: error: --device and --subject need --observer human", status=2)
     proto = load_protocol(args.experiment, **overrides)
+    if args.observer == "human":
+        from .experiment_human_lab import run_human
+
+        return run_human(args, proto)
     if args.processes is not None and args.processes < 1:
         fail("mmt-lab: error: --processes must be at least 1", status=2)
     from .experiment_runner import run_protocol

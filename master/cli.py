@@ -1,8 +1,15 @@
-"""``mmt-master``: the haptic master (simulated operator, 1 kHz loop) as a Zenoh process.
+"""``mmt-master``: the haptic master (simulated operator or a real device, 1 kHz loop) as a
+Zenoh process.
 
 Example::
 
-    mmt-master -e tcp/127.0.0.1:7447 --no-multicast-scouting --mode mmt --speed 20mm/s
+    mmt-master -e tcp/127.0.0.1:7447 --no-multicast-scouting --render mmt --speed 20mm/s
+    mmt-master -e tcp/127.0.0.1:7447 --no-multicast-scouting --device omni
+
+``--device omni`` (extra ``omni``: pyOpenHaptics) and ``--device forcedimension`` (extra
+``forcedimension``) put a person's device in the loop; a missing extra or an absent device is
+one line on stderr and exit status 1. With a real device (or ``--button-events``) the button
+is published on ``mmt/<session>/master/button`` for the lab console.
 """
 
 from __future__ import annotations
@@ -30,7 +37,26 @@ from .devices import PHANTOM_OMNI_MAX_FORCE, OperatorConfig, SimulatedOperator
 from .haptic import ESTIMATE_AT, MODES, MasterConfig, MasterController
 from .rendering import RenderConfig
 
-__all__ = ["main", "build_parser", "add_master_arguments", "master_config_from_args"]
+__all__ = ["main", "build_parser", "add_master_arguments", "master_config_from_args",
+           "DEVICES", "open_device"]
+
+DEVICES = ("sim", "omni", "forcedimension")
+
+
+def open_device(name: str, operator: OperatorConfig, seed: int, omni_name: str = "Default Device"):
+    """The device called ``name``; ``RuntimeError`` (one line) if its wrapper or the device is
+    missing."""
+    if name == "sim":
+        return SimulatedOperator(operator, seed=seed)
+    if name == "omni":
+        from .device_omni import OmniDevice
+
+        return OmniDevice(device_name=omni_name, max_force=operator.max_force)
+    if name == "forcedimension":
+        from .device_forcedimension import ForceDimensionDevice
+
+        return ForceDimensionDevice(max_force=operator.max_force)
+    raise RuntimeError(f"unknown device {name!r} (use one of {', '.join(DEVICES)})")
 
 
 def add_master_arguments(p: ArgumentParser, mode_flag: str = "--render") -> None:
@@ -102,6 +128,20 @@ def build_parser() -> ArgumentParser:
                        "simulated operator, model-mediated or direct force rendering.")
     add_zenoh_arguments(p)
     add_master_arguments(p)
+    d = p.add_argument_group("device")
+    d.add_argument("--device", choices=DEVICES, default="sim",
+                   help="sim: the simulated operator (default); omni: a PHANTOM Omni / Touch "
+                        "(extra omni); forcedimension: a Force Dimension device (extra "
+                        "forcedimension)")
+    d.add_argument("--omni-name", default="Default Device",
+                   help="OpenHaptics device name of the Omni (default 'Default Device')")
+    d.add_argument("--switch-hold", type=quantity("duration"), default=0.25,
+                   help="direct mode: no force for this long after a new stimulus, then a "
+                        "limited rise (the probe may be inside the new patch; default 250ms; "
+                        "0s: off)")
+    d.add_argument("--button-events", action="store_true",
+                   help="publish the button on mmt/<session>/master/button (always on with a "
+                        "real device)")
     run = add_loop_arguments(p, "haptic loop")
     run.add_argument("--record", type=Path, metavar="DIR",
                      help="write master.csv (every tick) and master.json (summary) to DIR")
@@ -114,20 +154,32 @@ def main(argv: list[str] | None = None) -> int:
         config, operator = master_config_from_args(args)
     except ValueError as err:
         fail(f"mmt-master: error: {err}", status=2)
-    from .process import run_master
+    from .process import ButtonTap, run_master
 
     try:
-        session = open_session(zenoh_config_from_args(args))
-    except CliError as err:
+        device = open_device(args.device, operator, args.seed, args.omni_name)
+    except RuntimeError as err:
         fail(f"mmt-master: error: {err}")
-    stop = threading.Event()
-    on_stop_signal(stop.set)
-    controller = MasterController(SimulatedOperator(operator, seed=args.seed), config)
     try:
-        summary = run_master(session, controller, Keys(args.session), period=1.0 / args.rate,
-                             duration=args.duration, record_dir=args.record, stop=stop)
+        try:
+            session = open_session(zenoh_config_from_args(args))
+        except CliError as err:
+            fail(f"mmt-master: error: {err}")
+        stop = threading.Event()
+        on_stop_signal(stop.set)
+        tap = ButtonTap(device) if args.button_events or args.device != "sim" else None
+        controller = MasterController(tap or device, config)
+        try:
+            summary = run_master(session, controller, Keys(args.session),
+                                 period=1.0 / args.rate, duration=args.duration,
+                                 record_dir=args.record, stop=stop, button=tap,
+                                 switch_hold=args.switch_hold)
+        finally:
+            session.close()
     finally:
-        session.close()
+        close = getattr(device, "close", None)
+        if close is not None:
+            close()  # zero the force, release the device
     m, loop = summary["messages"], summary["haptic_loop"]
     print(f"mmt-master: stopped: {m['cmd_sent']} cmd sent, {m['state_received']} state "
           f"received, {m['rejected']} rejected, rtt p50 {summary['rtt_ms']['p50']} ms, "

@@ -43,7 +43,7 @@ class ForceDimensionDevice:
         if dhd is None:
             try:
                 from forcedimension import dhd
-            except ImportError as err:
+            except (ImportError, OSError) as err:  # OSError: libdhd is missing
                 raise RuntimeError("Force Dimension devices need the forcedimension package: "
                                    "pip install 'mmt-telehaptics[forcedimension]'") from err
         self._dhd = dhd

@@ -48,7 +48,7 @@ class OmniDevice:
                 import pyOpenHaptics.hd as hd
                 from pyOpenHaptics.hd_callback import hd_callback
                 from pyOpenHaptics.hd_device import HapticDevice as device_class
-            except ImportError as err:
+            except (ImportError, OSError) as err:  # OSError: the driver's library is missing
                 raise RuntimeError("the PHANTOM Omni needs pyOpenHaptics: pip install "
                                    "'mmt-telehaptics[omni]' (and the OpenHaptics driver)"
                                    ) from err
@@ -63,8 +63,11 @@ class OmniDevice:
         self._v = (0.0, 0.0)
         self.servo_ticks = 0
         servo = hd_callback(self._servo) if hd_callback is not None else self._servo
-        self._device = device_class(callback=servo, device_name=device_name,
-                                    scheduler_type="async")
+        try:
+            self._device = device_class(callback=servo, device_name=device_name,
+                                        scheduler_type="async")
+        except Exception as err:  # the driver's own error types: no device, calibration...
+            raise RuntimeError(f"cannot open the PHANTOM Omni {device_name!r}: {err}") from err
 
     def _servo(self) -> None:
         # Runs in the driver's thread: read, then display the force last commanded. Python

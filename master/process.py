@@ -1,10 +1,24 @@
-"""The master process: :class:`MasterController` at 1 kHz behind a Zenoh session."""
+"""The master process: :class:`MasterController` at 1 kHz behind a Zenoh session.
+
+With ``button_events`` the device's button is published on ``mmt/<session>/master/button``
+(:class:`~mmt.common.messages.Button`: the level and a count of debounced presses) on every
+change and every :data:`BUTTON_HEARTBEAT` s, for the lab console of the human experiment. On a
+stop request the force fades to zero over ``fade_time`` before the loop ends (a real device is
+never left with a held force, nor released with a step).
+
+A new stimulus in direct mode: the slave's probe may find itself inside the new patch, and its
+contact force would reach the hand at once. For ``switch_hold`` after the first state with a
+new ``env_id`` the safety gate is closed (the force fades out over ``fade_time``), then it
+opens again at the gate's limited rise rate. (In mmt mode the renderer already fades the old
+model out and the new one in.)
+"""
 
 from __future__ import annotations
 
 import json
 import math
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +26,7 @@ import numpy as np
 
 from mmt.common.clock import RateLoop
 from mmt.common.keys import Keys
-from mmt.common.messages import Estimate, State, encode
+from mmt.common.messages import Button, Estimate, State, encode
 from mmt.common.node import (
     Rejects,
     TypedSubscriber,
@@ -23,9 +37,54 @@ from mmt.common.node import (
 )
 from mmt.common.recording import CsvRecorder
 
+from .devices import DeviceReading, HapticDevice
 from .haptic import MasterController, TickRecord
 
-__all__ = ["run_master"]
+__all__ = ["run_master", "ButtonEdges", "ButtonTap", "BUTTON_HEARTBEAT"]
+
+BUTTON_HEARTBEAT = 0.25  # s between button messages while nothing changes
+SWITCH_HOLD = 0.25  # s without force after a stimulus switch in direct mode
+DEBOUNCE = 0.03  # s: a rising edge within this of the last counted one is contact bounce
+
+
+class ButtonEdges:
+    """Counts presses from the button level read each tick: a rising edge counts unless it
+    comes within ``debounce`` of the last one counted (a mechanical contact bounces for a few
+    milliseconds, and at 1 kHz each bounce would look like a press)."""
+
+    def __init__(self, debounce: float = DEBOUNCE) -> None:
+        self.debounce = debounce
+        self.pressed = False
+        self.presses = 0
+        self._last_edge = -math.inf
+
+    def update(self, t: float, pressed: bool) -> bool:
+        """Feed the level at ``t``; returns whether the level changed."""
+        changed = pressed != self.pressed
+        if pressed and not self.pressed and t - self._last_edge >= self.debounce:
+            self.presses += 1
+            self._last_edge = t
+        self.pressed = pressed
+        return changed
+
+
+class ButtonTap:
+    """A :class:`HapticDevice` that passes everything through and watches the button."""
+
+    def __init__(self, device: HapticDevice, edges: ButtonEdges | None = None) -> None:
+        self.device = device
+        self.max_force = device.max_force
+        self.edges = edges or ButtonEdges()
+        self.changed = False  # set on a level change, cleared by the publisher
+
+    def read(self, t: float) -> DeviceReading:
+        reading = self.device.read(t)
+        if self.edges.update(t, bool(reading.button)):
+            self.changed = True
+        return reading
+
+    def command(self, t: float, fx: float, fy: float) -> None:
+        self.device.command(t, fx, fy)
 
 
 # Status queries during a run summarise the last 10 s only: see LoopStats.
@@ -43,10 +102,28 @@ def _ms(values: Any, q: float, window: int | None = None) -> float | None:
 def run_master(session: Any, controller: MasterController, keys: Keys, *,
                period: float = 1e-3, duration: float | None = None,
                record_dir: Path | None = None,
-               stop: threading.Event | None = None) -> dict[str, Any]:
-    """Run ``controller`` on ``session`` until ``stop`` is set or ``duration`` passes."""
+               stop: threading.Event | None = None,
+               button: ButtonTap | None = None,
+               switch_hold: float = SWITCH_HOLD) -> dict[str, Any]:
+    """Run ``controller`` on ``session`` until ``stop`` is set or ``duration`` passes.
+
+    ``button``: the :class:`ButtonTap` the controller's device is wrapped in; its presses are
+    published on ``keys.button``. ``switch_hold``: how long the force is held off after a
+    new stimulus in direct mode (0: never).
+    """
     rejects = Rejects()
-    state_sub = TypedSubscriber(session, keys.state, State, controller.receive, rejects)
+    hold = {"env": None, "until": -math.inf, "count": 0}
+    hold_switches = switch_hold > 0 and controller.config.mode == "direct"
+
+    def on_state(t_rx: float, st: State) -> None:
+        if hold_switches and st.env_id != hold["env"]:
+            if hold["env"] is not None:
+                hold["until"] = t_rx + switch_hold
+                hold["count"] += 1
+            hold["env"] = st.env_id
+        controller.receive(t_rx, st)
+
+    state_sub = TypedSubscriber(session, keys.state, State, on_state, rejects)
     # Estimating at the slave: its models arrive on the estimate key (and ours are not sent).
     est_sub = (TypedSubscriber(session, keys.estimate, Estimate, controller.receive_estimate,
                                rejects) if controller.config.estimate_at == "slave" else None)
@@ -57,11 +134,13 @@ def run_master(session: Any, controller: MasterController, keys: Keys, *,
     counters = controller.counters
     token = declare_alive(session, keys.alive("master"))
     peer = {"alive": True, "lost": 0}
+    closing = threading.Event()  # a stop was requested: the force is fading out
 
     def peer_changed(alive: bool) -> None:
         peer["alive"] = alive
         peer["lost"] += 0 if alive else 1
-        controller.set_peer_alive(alive)
+        if not closing.is_set():
+            controller.set_peer_alive(alive)
 
     # A token only crosses a direct link (the proxy forwards samples, not tokens): behind a
     # proxy, staleness of the data is what fades the force.
@@ -96,21 +175,45 @@ def run_master(session: Any, controller: MasterController, keys: Keys, *,
             "safety": {"slave_alive": peer["alive"], "slave_lost": peer["lost"],
                        "force_gain": round(controller.gate.gain, 4),
                        "passivity_control": controller.config.passivity_control,
-                       "passivity_control_ticks": controller.pc_ticks},
+                       "passivity_control_ticks": controller.pc_ticks,
+                       "switch_holds": hold["count"]},
+            "button": None if button is None else {"pressed": button.edges.pressed,
+                                                   "presses": button.edges.presses},
         }
 
     queryable = serve_status(session, keys.status("master"), status)
 
+    button_pub = session.declare_publisher(keys.button) if button is not None else None
+    button_next = [-math.inf, 0]  # next heartbeat, seq
+
     def step(t: float) -> None:
+        if hold_switches:  # the gate is open only with the slave alive, no stop, no hold
+            controller.set_peer_alive(peer["alive"] and not closing.is_set()
+                                      and t >= hold["until"])
         cmd, estimate, record = controller.step(t)
         cmd_pub.put(encode(cmd))
         if estimate is not None:
             est_pub.put(encode(estimate))
         if recorder is not None:
             recorder.append(record)
+        if button_pub is not None and (button.changed or t >= button_next[0]):
+            button.changed = False
+            button_next[0] = t + BUTTON_HEARTBEAT
+            button_next[1] += 1
+            button_pub.put(encode(Button(seq=button_next[1], t=t,
+                                         pressed=button.edges.pressed,
+                                         presses=button.edges.presses)))
+
+    def fade_then_stop() -> None:
+        assert stop is not None
+        stop.wait()
+        closing.set()
+        controller.set_peer_alive(False)  # the gate fades the force to zero over fade_time
+        time.sleep(controller.config.render.fade_time + 5 * period)
+        loop.stop()
 
     if stop is not None:
-        threading.Thread(target=lambda: (stop.wait(), loop.stop()), daemon=True).start()
+        threading.Thread(target=fade_then_stop, daemon=True).start()
     announce_ready("mmt-master", cmd=keys.cmd)
     try:
         loop.run(step, duration)
@@ -123,6 +226,8 @@ def run_master(session: Any, controller: MasterController, keys: Keys, *,
     if est_sub is not None:
         est_sub.undeclare()
     alive_sub.undeclare()
+    if button_pub is not None:
+        button_pub.undeclare()
     token.undeclare()
     if record_dir is not None:
         (record_dir / "master.json").write_text(json.dumps(summary, indent=2, default=_nan))
