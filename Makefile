@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean native
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -12,18 +12,24 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+# The simulation's hot modules compiled with mypyc (mmt.common.native): rebuilt only when a
+# source changed. Without a C compiler everything still runs, in pure Python, slower.
+native: $(STAMP)
+	$(BIN)/mmt-native build --if-stale || echo "make: the compiled build failed: pure Python"
+
+demo: native
 	$(BIN)/mmt-demo $(DEMO_ARGS)
 
-test: $(STAMP)
+test: native
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -ra
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-bench: $(STAMP)
+bench: native
 	$(BIN)/python -m bench
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	-test -x $(BIN)/mmt-native && $(BIN)/mmt-native clean
+	rm -rf $(VENV) runs .pytest_cache build

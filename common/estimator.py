@@ -57,7 +57,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, replace
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from .rls import FastRls, RlsCore, make_core
 
@@ -96,7 +96,7 @@ class EstimatorConfig:
         if self.window < 2 or self.min_samples < 1 or self.jump_samples < 1:
             raise ValueError("window, min_samples and jump_samples must be positive")
 
-    def with_(self, **changes: object) -> EstimatorConfig:
+    def with_(self, **changes: Any) -> EstimatorConfig:
         """A copy with some settings changed."""
         return replace(self, **changes)
 

@@ -28,7 +28,10 @@ class CsvRecorder:
         self.rows = 0
 
     def append(self, row: Sequence[float | int]) -> None:
-        self._writer.writerow([f"{v:.9g}" if isinstance(v, float) else v for v in row])
+        # Floats as Python writes them (shortest exact round trip): 9 significant digits
+        # would leave a monotonic clock of a host up for 3 hours 0.1 ms of resolution, and
+        # two ticks run back to back after an overrun would share a time stamp.
+        self._writer.writerow(row)
         self.rows += 1
         self._pending += 1
         if self._pending >= self._flush_every:

@@ -275,13 +275,26 @@ def explore(proto: Protocol, cond: Condition, arc: Arc, params: ObserverParams, 
     master, site, up, down = build(config)
     rows = np.empty((ticks, len(TickRecord._fields)))
     cols = {name: rows[:, i] for i, name in enumerate(TickRecord._fields)}
+    # The loop stores each tick's record in a list (a numpy row assignment per tick would cost
+    # as much as a tenth of the tick); they are copied into ``rows`` a check's worth at a time.
+    records: list[TickRecord | None] = [None] * ticks
+    copied = 0
+
+    def copy_upto(n: int) -> None:
+        nonlocal copied
+        if n > copied:
+            rows[copied:n] = records[copied:n]
+            copied = n
 
     def confident(k: int, _record: TickRecord) -> bool:
         if (k + 1) % CHECK_EVERY:
             return False
+        copy_upto(k + 1)
         return perceive(cols, params, noise, upto=k + 1, period=proto.period).done
 
-    used = run_ticks(master, site, up, down, rows, 0, proto.period, wire=False, stop=confident)
+    used = run_ticks(master, site, up, down, records, 0, proto.period, wire=False,
+                     stop=confident)
+    copy_upto(used)
     percept = perceive(cols, params, noise, upto=used, period=proto.period)
     return {n: c[:used] for n, c in cols.items()}, used, percept, master.counters
 

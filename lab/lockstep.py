@@ -68,13 +68,14 @@ def simulate(config: LockstepConfig) -> LockstepResult:
     """Run ``config`` and return the master's recording and counters."""
     master, site, up, down = build(config)
     ticks = int(round(config.duration / config.period))
-    rows = np.empty((ticks, len(TickRecord._fields)))
+    rows: list[TickRecord | None] = [None] * ticks  # a list: cheaper per tick than numpy rows
     if config.master.estimate_at == "slave":
         _run_estimating_slave(master, site, SlaveEstimation(config.slave_estimation), up, down,
                               rows, config.period, config.wire)
     else:
         run_ticks(master, site, up, down, rows, 0, config.period, config.wire)
-    return LockstepResult(config, rows, master.counters)
+    records = np.array(rows, dtype=float).reshape(ticks, len(TickRecord._fields))
+    return LockstepResult(config, records, master.counters)
 
 
 def _decode_down(payload: bytes) -> State | Estimate:
@@ -87,8 +88,8 @@ def _decode_down(payload: bytes) -> State | Estimate:
 
 
 def _run_estimating_slave(master: MasterController, site: RemoteSite, slave: SlaveEstimation,
-                          up: NetemLink, down: NetemLink, rows: np.ndarray, period: float,
-                          wire: bool) -> None:
+                          up: NetemLink, down: NetemLink, rows: np.ndarray | list,
+                          period: float, wire: bool) -> None:
     """The loop with the estimator at the slave: it sends models and a few states."""
     for k in range(len(rows)):
         t = k * period

@@ -1,0 +1,1 @@
+import mmt.common  # noqa: F401  (first: its guard decides compiled or pure, mmt.common.native)

@@ -212,7 +212,7 @@ class MasterController:
                          + self._held_force[1] * (reading.y - self._last_pos[1]))
         self._last_pos = (reading.x, reading.y)
         self._seq += 1
-        cmd = Cmd(seq=self._seq, t=t, pos=(reading.x, reading.y))
+        cmd = Cmd(self._seq, t, (reading.x, reading.y))  # positional: faster, every tick
         c.cmd_sent += 1
         latest = self._latest
         model = self.model

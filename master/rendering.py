@@ -76,17 +76,17 @@ class MmtRenderer:
             if self._arc is None:
                 return 0.0, 0.0
             # The model is gone (a reset): fade the rendered one out, then drop it.
-            f = self._force(self._arc, x, y, vx, vy, probe_radius)
-            self._scale = self._ramp(self._scale, -limit, f)
+            gone = self._force(self._arc, x, y, vx, vy, probe_radius)
+            self._scale = self._ramp(self._scale, -limit, gone)
             if self._scale <= 0.0:
                 self._arc = None
-            return f[0] * self._scale, f[1] * self._scale
+            return gone[0] * self._scale, gone[1] * self._scale
         target = self._target(model)
         f: tuple[float, float] | None = None
         if self._arc is None:
             # A model appears, maybe with the handle already inside it: fade it in.
             self._arc, self._scale = target, 0.0
-        elif target is self._arc:
+        elif target == self._arc:  # (not `is`: compiled, a named tuple may be re-boxed)
             pass
         elif self._scale < 1.0:
             f = self._blend_toward(target, x, y, vx, vy, probe_radius, 0.5 * limit)

@@ -4,6 +4,8 @@ The parser and the link need neither Zenoh nor a clock; :mod:`mmt.netem.proxy` a
 :mod:`mmt.netem.cli` (the ``mmt-netem`` program) do.
 """
 
+import mmt.common  # noqa: F401  (first: its guard decides compiled or pure, mmt.common.native)
+
 from .link import LinkCounters, NetemLink
 from .spec import NetemError, NetemSpec, parse_netem
 

@@ -415,7 +415,9 @@ class NetemLink(Generic[T]):
             self._last_release = release
         entry = (release, order, t, size, item)
         heapq.heappush(self._heap, entry)
-        if self._has_slot and self._heap[0] is entry:
+        # The new entry is the head (orders are unique; not `is`: compiled, a tuple is boxed
+        # afresh and is never identical to itself).
+        if self._has_slot and self._heap[0][1] == order:
             self._check_slot(t)
 
     # -- slots -----------------------------------------------------------------------------

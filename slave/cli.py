@@ -59,6 +59,7 @@ def build_parser() -> ArgumentParser:
                        help="position-servo stiffness of the probe (default 1000N/m)")
     add_sensor_arguments(p)
     est = p.add_argument_group("estimation at the slave")
+    publish = PublishConfig()  # defaults from an instance: compiled classes keep none on the class
     est.add_argument("--estimate-at", choices=("master", "slave"), default="master",
                      help="slave: estimate here and send models (deadband + heartbeat) and a "
                           "state every --state-period instead of every state (default master)")
@@ -67,13 +68,13 @@ def build_parser() -> ArgumentParser:
                           f"{DEFAULT_ESTIMATOR})")
     est.add_argument("--keep-at-walls", action="store_true",
                      help="a wall contact is still contact for the estimator's timeout")
-    est.add_argument("--deadband", type=float, default=PublishConfig.deadband,
+    est.add_argument("--deadband", type=float, default=publish.deadband,
                      help="send a model when r changes by more than this fraction (default "
-                          f"{PublishConfig.deadband:.4f}, a tenth of the curvature JND)")
-    est.add_argument("--heartbeat", type=quantity("duration"), default=PublishConfig.heartbeat,
+                          f"{publish.deadband:.4f}, a tenth of the curvature JND)")
+    est.add_argument("--heartbeat", type=quantity("duration"), default=publish.heartbeat,
                      help="send the model at least this often (default 250ms)")
     est.add_argument("--state-period", type=quantity("duration"),
-                     default=PublishConfig.state_period,
+                     default=publish.state_period,
                      help="with --estimate-at slave, send a state this often (default 50ms)")
     run = add_loop_arguments(p)
     guard = p.add_argument_group("command guard (a second line of defence, slave/guard.py)")

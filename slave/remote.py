@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from mmt.common.geometry import Arc, contact
+from mmt.common.geometry import Arc, ContactResult, contact
 from mmt.common.messages import Cmd, Env, State, is_newer
 
 from .guard import CommandGuard, GuardConfig
@@ -83,7 +83,8 @@ class RemoteSite:
         self._last_cmd_rx = -math.inf
         self._held = False
         self._t: float | None = None
-        self._contact = None  # contact at the current probe state, reused by the next step
+        # contact at the current probe state, reused by the next step
+        self._contact: ContactResult | None = None
         self._seq = 0
         self.stale_holds = 0
         self.out_of_order = 0
@@ -146,9 +147,7 @@ class RemoteSite:
         probe, point, force = (self.px, self.py), (res.surface_x, res.surface_y), (res.fx, res.fy)
         if self.sensors is not None:
             probe, point, force = self.sensors.read(probe, force, point, rho)
-        return State(
-            seq=self._seq, t=t, env_id=self.env_id, probe=probe,
-            contact_point=point, force=force,
-            contact=res.flags, probe_radius=cfg.radius,
-            cmd_seq=last.seq if last else -1, cmd_t=last.t if last else 0.0,
-        )
+        # Positional, in State's field order (seq, t, env_id, probe, contact_point, force,
+        # contact, probe_radius, cmd_seq, cmd_t): keywords cost a third more, every tick.
+        return State(self._seq, t, self.env_id, probe, point, force, res.flags, cfg.radius,
+                     last.seq if last else -1, last.t if last else 0.0)

@@ -1,5 +1,7 @@
 """The experiment's fast path of the lock-step loop runs the same logic as the wire path."""
 
+import dataclasses
+
 import numpy as np
 
 from mmt.common.geometry import Arc
@@ -13,6 +15,6 @@ def test_wire_off_gives_the_same_run_bit_for_bit():
                              master=MasterConfig(mode=mode), up="delay 50ms 5ms",
                              down="delay 50ms 5ms")
         on = simulate(cfg)
-        off = simulate(LockstepConfig(**{**cfg.__dict__, "wire": False}))
+        off = simulate(dataclasses.replace(cfg, wire=False))
         assert np.array_equal(on.records, off.records, equal_nan=True)
         assert on.counters.rtt == off.counters.rtt

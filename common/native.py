@@ -1,0 +1,230 @@
+"""Optional compiled build of the simulation's hot modules (mypyc), with a pure-Python fallback.
+
+The lock-step simulation steps master, network and slave 1000 times per simulated second in
+one process; in plain CPython that is ~13x real time, and the experiment asks for >= 50x.
+mypyc compiles the *same* type-annotated modules to C extensions — there is no second copy of
+the loop logic — so the live processes, the lock-step simulation and the tests all run the one
+source, compiled or not. Nothing else changes: a compiled run and a pure run of the same seed
+give the same numbers, bit for bit (``tests/test_native.py`` checks it).
+
+Build (needs mypy and a C compiler; ``make test``, ``make demo`` and ``make bench`` run it
+when a source changed)::
+
+    mmt-native build [--if-stale]    # or: make native
+    mmt-native status                # compiled, or pure and why
+
+Safety net: the build records a hash of every compiled source in ``common/native.json``. On
+import, :func:`guard` (called by each room's ``__init__``) compares them with the sources on
+disk; if any differs — someone edited a module and did not rebuild — *all* compiled modules are
+ignored and the sources are imported instead (compiled modules call each other directly, so
+half a build cannot be mixed with edited sources). ``MMT_PURE=1`` forces the pure modules.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.machinery
+import importlib.util
+import json
+import os
+import shutil
+import sys
+import sysconfig
+from collections.abc import Iterator
+from pathlib import Path
+
+__all__ = ["COMPILED", "guard", "status", "build", "main"]
+
+# The modules on the simulation's hot path (the master tick, the slave, the links and the
+# loop), and what they call per tick. They must type-check under mypy. Not messages: mypyc
+# mishandles the ClassVar KIND of its dataclasses (a field default, at import).
+COMPILED = (
+    "mmt.common.geometry",
+    "mmt.common.rls",
+    "mmt.common.estimator",
+    "mmt.common.estimator_fit",
+    "mmt.common.estimators",
+    "mmt.common.estimator_publish",
+    "mmt.master.devices",
+    "mmt.master.rendering",
+    "mmt.master.haptic",
+    "mmt.slave.guard",
+    "mmt.slave.sensors",
+    "mmt.slave.remote",
+    "mmt.netem.dist",
+    "mmt.netem.link",
+    "mmt.lab.lockstep",
+)
+GROUP = "mmt.common.native_core"  # the shared library: common/native_core__mypyc.*.so
+ROOMS = {"common": "mmt.common", "master": "mmt.master", "slave": "mmt.slave",
+         "netem": "mmt.netem", "lab": "mmt.lab"}
+_HERE = Path(__file__).resolve().parent
+MANIFEST = _HERE / "native.json"
+_EXT = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+
+_state: dict[str, str] = {}
+
+
+def _source(module: str) -> Path:
+    room, name = module.split(".")[1:]
+    return _HERE.parent / room / f"{name}.py"
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _compiled_files(module: str) -> list[Path]:
+    src = _source(module)
+    return list(src.parent.glob(f"{src.stem}.*{_EXT[_EXT.rfind('.'):]}"))
+
+
+def _built_files() -> list[Path]:
+    group = _HERE / f"{GROUP.rsplit('.', 1)[1]}__mypyc{_EXT}"
+    return [f for m in COMPILED for f in _compiled_files(m)] + ([group] if group.exists() else [])
+
+
+class _SourceFirst:
+    """A meta-path finder that imports the compiled modules from their ``.py`` sources."""
+
+    def find_spec(self, fullname: str, path: object = None, target: object = None):
+        if fullname not in COMPILED:
+            return None
+        src = _source(fullname)
+        loader = importlib.machinery.SourceFileLoader(fullname, str(src))
+        return importlib.util.spec_from_file_location(fullname, src, loader=loader)
+
+
+def _decide() -> str:
+    if os.environ.get("MMT_PURE"):
+        return "pure (MMT_PURE is set)"
+    built = [m for m in COMPILED if _compiled_files(m)]
+    if not built:
+        return "pure (not built: mmt-native build)"
+    try:
+        recorded = json.loads(MANIFEST.read_text())["sources"]
+    except (OSError, ValueError, KeyError):
+        return "pure (compiled files without a manifest: rebuild)"
+    stale = [m for m in COMPILED
+             if not _source(m).exists() or recorded.get(m) != _digest(_source(m))]
+    if stale:
+        names = ", ".join(m.rsplit(".", 1)[1] for m in stale[:4])
+        return f"pure (sources changed since the build: {names}; rebuild)"
+    return "compiled"
+
+
+def guard() -> None:
+    """Import the pure sources instead of a stale or missing build (idempotent, cheap)."""
+    if _state:
+        return
+    _state["status"] = _decide()
+    if _state["status"] != "compiled" and any(_compiled_files(m) for m in COMPILED):
+        sys.meta_path.insert(0, _SourceFirst())
+
+
+def status() -> str:
+    """``"compiled"`` or ``"pure (why)"``: what this process runs."""
+    guard()
+    return _state["status"]
+
+
+@contextlib.contextmanager
+def _output_to(path: Path | None) -> Iterator[None]:
+    """Send this process's stdout and stderr, compilers included, to ``path`` (None: keep)."""
+    if path is None:
+        yield
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    with open(path, "w") as f:
+        os.dup2(f.fileno(), 1)
+        os.dup2(f.fileno(), 2)
+        try:
+            yield
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+
+
+def build(verbose: bool = False) -> str:
+    """Compile :data:`COMPILED` with mypyc into the source folders; returns :func:`status`
+    as a fresh process would see it."""
+    try:
+        from mypyc.build import mypycify
+        from setuptools import setup
+    except ImportError as err:
+        raise SystemExit(f"mmt native: needs mypy and setuptools ({err.name} missing): "
+                         "pip install 'mmt-telehaptics[native]'") from None
+    root = _HERE.parent
+    work = root / "build" / "native"
+    stage = work / "src"
+    for old in (stage, work / "lib"):  # nothing of an earlier build may be copied back
+        shutil.rmtree(old, ignore_errors=True)
+    # mypyc names a module after its path, so stage the rooms as the package they install as.
+    (stage / "mmt").mkdir(parents=True)
+    (stage / "mmt" / "__init__.py").write_text("")
+    for room in ROOMS:
+        shutil.copytree(root / room, stage / "mmt" / room,
+                        ignore=shutil.ignore_patterns("*.so", "*.json", "__pycache__"))
+    paths = [f"mmt/{m.split('.', 1)[1].replace('.', '/')}.py" for m in COMPILED]
+    sources = {m: _digest(_source(m)) for m in COMPILED}
+    log = work / "build.log"
+    cwd = os.getcwd()
+    os.chdir(stage)
+    try:
+        with _output_to(None if verbose else log):
+            exts = mypycify(["--ignore-missing-imports", "--follow-imports=silent", *paths],
+                            group_name=GROUP, target_dir=str(work / "c"))
+            setup(name="mmt-native", ext_modules=exts,
+                  script_args=["build_ext", "--build-lib", str(work / "lib"),
+                               "--build-temp", str(work / "tmp")])
+    except (SystemExit, Exception) as err:
+        tail = log.read_text(errors="replace").strip().splitlines()[-15:] if log.exists() else []
+        raise SystemExit("\n".join([*tail, f"mmt-native: build failed ({err}); the pure "
+                                     f"sources stay in use. Full log: {log}"])) from None
+    finally:
+        os.chdir(cwd)
+    # Drop the old build first: a half-copied one must not look current, and unlinking (not
+    # overwriting) leaves running processes their mapped copy.
+    MANIFEST.unlink(missing_ok=True)
+    for old in _built_files():
+        old.unlink()
+    lib = work / "lib" / "mmt"
+    for room in ROOMS:
+        for so in (lib / room).glob(f"*{_EXT}"):
+            shutil.copy2(so, root / room / so.name)
+    MANIFEST.write_text(json.dumps({"group": GROUP, "python": sys.version.split()[0],
+                                    "sources": sources}, indent=1) + "\n")
+    return "compiled"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``mmt-native build [--if-stale] [-v] | status | clean``."""
+    args = sys.argv[1:] if argv is None else argv
+    if args[:1] == ["build"]:
+        if "--if-stale" in args and _decide() == "compiled":
+            print("mmt-native: compiled modules are up to date")
+            return 0
+        build(verbose="-v" in args)
+        print(f"mmt-native: compiled {len(COMPILED)} modules")
+        return 0
+    if args[:1] == ["status"]:
+        print(status())
+        return 0
+    if args[:1] == ["clean"]:
+        MANIFEST.unlink(missing_ok=True)
+        for f in _built_files():
+            f.unlink()
+        return 0
+    print("usage: mmt-native build [--if-stale] [-v] | status | clean", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

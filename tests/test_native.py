@@ -1,0 +1,92 @@
+"""The compiled build (mmt.common.native) runs the same logic as the sources, bit for bit."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from mmt.common import native
+
+# Each run covers other paths of the compiled modules: both render modes, netem's jitter,
+# loss, reorder, slot and rate, the sensor models and friction, estimation at the slave, the
+# Taubin estimator, passivity control.
+RUN = textwrap.dedent("""
+    import dataclasses, hashlib, json, sys
+    from mmt.common import native
+    from mmt.common.estimator_publish import SlaveEstimationConfig
+    from mmt.common.geometry import Arc
+    from mmt.lab.lockstep import LockstepConfig, simulate
+    from mmt.master.haptic import MasterConfig
+    from mmt.slave.remote import ProbeConfig
+    from mmt.slave.sensors import SensorConfig
+
+    arc = Arc.with_top_offset(0.081, 0.002)
+    configs = [
+        LockstepConfig(arc=arc, duration=3.0, seed=1),
+        LockstepConfig(arc=arc, duration=2.0, seed=2, wire=False,
+                       master=MasterConfig(mode="direct", passivity_control=True)),
+        LockstepConfig(arc=arc, duration=3.0, seed=3, up="delay 40ms 8ms 25% loss 3% 30%",
+                       down="delay 40ms 8ms distribution pareto reorder 5% 50% gap 4"),
+        LockstepConfig(arc=arc, duration=2.0, seed=4, up="delay 20ms slot 2ms 6ms packets 3",
+                       down="delay 20ms rate 200kbit duplicate 2%",
+                       sensors=SensorConfig(force_noise=0.02, force_angle_noise=0.01,
+                                            position_noise=1e-4, contact_point="sensed",
+                                            seed=9),
+                       probe=ProbeConfig(friction=0.2)),
+        LockstepConfig(arc=arc, duration=3.0, seed=5,
+                       master=MasterConfig(estimate_at="slave", estimator_name="taubin"),
+                       slave_estimation=SlaveEstimationConfig()),
+    ]
+    digests = []
+    for cfg in configs:
+        res = simulate(cfg)
+        h = hashlib.sha256(res.records.tobytes())
+        c = res.counters
+        h.update(repr([(f.name, list(v) if hasattr(v := getattr(c, f.name), "tolist") else v)
+                       for f in dataclasses.fields(c)]).encode())
+        digests.append(h.hexdigest())
+    print(json.dumps({"status": native.status(), "digests": digests}))
+""")
+
+
+def _run(pure: bool) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != "MMT_PURE"}
+    if pure:
+        env["MMT_PURE"] = "1"
+    out = subprocess.run([sys.executable, "-c", RUN], capture_output=True, text=True,
+                         env=env, timeout=600, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.skipif(native.status() != "compiled",
+                    reason=f"the compiled build is not in use here: {native.status()}")
+def test_compiled_and_pure_runs_are_identical():
+    compiled, pure = _run(pure=False), _run(pure=True)
+    assert compiled["status"] == "compiled"
+    assert pure["status"].startswith("pure")
+    assert compiled["digests"] == pure["digests"]
+
+
+def test_pure_is_forced_by_the_environment():
+    res = subprocess.run([sys.executable, "-c",
+                          "from mmt.common import native; import mmt.master.haptic as h; "
+                          "print(native.status(), h.__file__)"],
+                         capture_output=True, text=True, timeout=60,
+                         env={**os.environ, "MMT_PURE": "1"}, check=True)
+    status, path = res.stdout.split(")")[0] + ")", res.stdout.split(")")[1].strip()
+    assert status.startswith("pure")
+    assert path.endswith("haptic.py")
+
+
+@pytest.mark.skipif(native.status() != "compiled",
+                    reason=f"the compiled build is not in use here: {native.status()}")
+def test_a_changed_source_means_pure(tmp_path, monkeypatch):
+    manifest = json.loads(native.MANIFEST.read_text())
+    manifest["sources"]["mmt.master.haptic"] = "0" * 64  # as if haptic.py had been edited
+    fake = tmp_path / "native.json"
+    fake.write_text(json.dumps(manifest))
+    monkeypatch.setattr(native, "MANIFEST", fake)
+    assert native._decide().startswith("pure (sources changed since the build: haptic")
