@@ -25,7 +25,7 @@ from typing import Any
 from mmt.common.cli import ArgumentParser, fail, quantity
 
 from .experiment import DEFAULT_PROTOCOL, ProtocolError, load_protocol
-from .psychometric import SIGMOIDS, FitOptions
+from .psychometric import ENGINES, SIGMOIDS, FitOptions
 from .psychometric_data import (
     DataError,
     analyse,
@@ -63,6 +63,10 @@ def _add_fit_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reference", type=quantity("length"),
                    help="reference radius for the Weber fraction (trial files carry it; "
                         "default 90mm for counts files)")
+    p.add_argument("--engine", choices=ENGINES, default="ml",
+                   help="fit engine: ml (maximum likelihood, default; bootstrap intervals) or "
+                        "psignifit (psignifit 4's Bayesian MAP fit and 95 %% credible "
+                        "intervals; --bootstrap is ignored; needs the psignifit extra)")
 
 
 def build_parser() -> ArgumentParser:
@@ -130,7 +134,7 @@ def build_parser() -> ArgumentParser:
 def _options(args: Any) -> FitOptions:
     try:
         return FitOptions(sigmoid=args.sigmoid, gamma=args.guess, lam=args.lapse,
-                          lapse_max=args.lapse_max)
+                          lapse_max=args.lapse_max, engine=args.engine)
     except ValueError as err:
         fail(f"mmt-lab: error: {err}", status=2)
 

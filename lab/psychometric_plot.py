@@ -26,12 +26,14 @@ def _plt():
 
 def plot_psychometric(fits: dict[str, ConditionFit], path: Path) -> Path:
     """P(comparison more convex) against ΔR: eq. (17)'s points sized by trials, the fitted
-    curves, and the bootstrap interval of each PSE as a horizontal bar at 0.5."""
+    curves, and the interval of each PSE (bootstrap, or posterior with psignifit) as a
+    horizontal bar at 0.5."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 5))
     lo = min(float(f.counts.delta_r_mm.min()) for f in fits.values())
     hi = max(float(f.counts.delta_r_mm.max()) for f in fits.values())
     xs = np.linspace(lo - 5, hi + 5, 400)
+    methods: set[str] = set()
     for i, (name, f) in enumerate(fits.items()):
         color = f"C{i}"
         c = f.counts
@@ -41,16 +43,19 @@ def plot_psychometric(fits: dict[str, ConditionFit], path: Path) -> Path:
         # the fit models "reference more convex"; eq. (17)'s points are its complement
         label = f"{name}: PSE {f.fit.pse:.2f} mm, JND {f.fit.jnd:.2f} mm"
         ax.plot(xs, 1.0 - f.fit.predict(xs), color=color, label=label)
-        if f.boot is not None:
+        ci = f.intervals()  # bootstrap (ml) or posterior (psignifit): the same shape
+        if ci is not None:
+            methods.add("bootstrap CI" if ci["method"] == "bootstrap" else "credible interval")
+            (p_lo, p_hi), (j_lo, j_hi) = ci["pse_mm"], ci["jnd_mm"]
             # a percentile interval need not contain the estimate (small or degenerate
             # data): clip the bars at it
-            ax.errorbar([f.fit.pse], [0.5], xerr=[[max(0.0, f.fit.pse - f.boot.pse_ci[0])],
-                                                  [max(0.0, f.boot.pse_ci[1] - f.fit.pse)]],
+            ax.errorbar([f.fit.pse], [0.5], xerr=[[max(0.0, f.fit.pse - p_lo)],
+                                                  [max(0.0, p_hi - f.fit.pse)]],
                         fmt="o", color=color, capsize=4, ms=4)
             for q, sign in ((0.25, 1), (0.75, -1)):
                 x_q = f.fit.pse + sign * f.fit.jnd
-                ax.errorbar([x_q], [q], xerr=[[max(0.0, f.fit.jnd - f.boot.jnd_ci[0])],
-                                              [max(0.0, f.boot.jnd_ci[1] - f.fit.jnd)]],
+                ax.errorbar([x_q], [q], xerr=[[max(0.0, f.fit.jnd - j_lo)],
+                                              [max(0.0, j_hi - f.fit.jnd)]],
                             fmt="|", color=color, capsize=3, alpha=0.6)
     ax.axhline(0.5, color="0.7", lw=0.8, ls=":")
     ax.axvline(0.0, color="0.7", lw=0.8, ls=":")
@@ -60,7 +65,8 @@ def plot_psychometric(fits: dict[str, ConditionFit], path: Path) -> Path:
     ax.set_ylim(-0.02, 1.02)
     ax.legend(fontsize=8, loc="upper right")
     ax.grid(alpha=0.3)
-    ax.set_title("Psychometric curves (cf. the paper's Fig. 6); bars: 95 % bootstrap CI")
+    bars = f"; bars: 95 % {' / '.join(sorted(methods))}" if methods else ""
+    ax.set_title(f"Psychometric curves (cf. the paper's Fig. 6){bars}")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
