@@ -236,7 +236,8 @@ class SupervisedEstimator:
         if not sup.started:
             return None
         a, b, r = self._theta()
-        return CircleModel(a, b, r, sup.converged, sup.samples, sup.env_id)
+        # (tuple.__new__: a named tuple's __new__ is Python code; this runs every tick)
+        return tuple.__new__(CircleModel, (a, b, r, sup.converged, sup.samples, sup.env_id))
 
     @property
     def converged(self) -> bool:

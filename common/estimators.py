@@ -10,7 +10,9 @@
     (:class:`~mmt.common.estimator_fit.WindowedTaubinFit`)
 
 All follow the same supervision (:class:`~mmt.common.estimator.Supervisor`: usable samples,
-"converged", reset, anti-windup) and report a standard error of r̂, :attr:`Estimator.r_std`.
+"converged", reset, anti-windup) — a new one derives from
+:class:`~mmt.common.estimator.SupervisedEstimator` and is added to :data:`ESTIMATORS` — and
+report a standard error of r̂, :attr:`Estimator.r_std`.
 The README ("Estimators") and ``bench/estimators.py`` say why these and how they compare.
 
 Examples
@@ -25,7 +27,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Protocol
 
-from .estimator import CircleModel, EstimatorConfig, PaperRls
+from .estimator import CircleModel, EstimatorConfig, PaperRls, SupervisedEstimator
 from .estimator_fit import TaubinFit, WindowedTaubinFit
 
 __all__ = ["Estimator", "ESTIMATORS", "make_estimator", "DEFAULT_ESTIMATOR"]
@@ -58,18 +60,32 @@ class Estimator(Protocol):
                surface: bool, env_id: int = 0) -> bool: ...
 
 
-ESTIMATORS: dict[str, Callable[[EstimatorConfig | None], Estimator]] = {
+# Factories make SupervisedEstimator subclasses (the shared supervision is part of the contract):
+# compiled (mmt.common.native), the master then calls them directly rather than through Python.
+ESTIMATORS: dict[str, Callable[[EstimatorConfig | None], SupervisedEstimator]] = {
     "paper-rls": PaperRls,
     "taubin": TaubinFit,
     "taubin-window": WindowedTaubinFit,
 }
 
 
-def make_estimator(name: str, config: EstimatorConfig | None = None) -> Estimator:
-    """The estimator called ``name`` (one of :data:`ESTIMATORS`) with ``config``."""
+def make_estimator(name: str, config: EstimatorConfig | None = None) -> SupervisedEstimator:
+    """The estimator called ``name`` (one of :data:`ESTIMATORS`) with ``config``.
+
+    Raises
+    ------
+    ValueError
+        An unknown name.
+    TypeError
+        A registered factory that did not make a :class:`SupervisedEstimator`.
+    """
     try:
         factory = ESTIMATORS[name]
     except KeyError:
         raise ValueError(f"unknown estimator {name!r}: use one of "
                          f"{', '.join(ESTIMATORS)}") from None
-    return factory(config)
+    est: object = factory(config)
+    if not isinstance(est, SupervisedEstimator):
+        raise TypeError(f"estimator {name!r} must be a SupervisedEstimator subclass (the "
+                        f"shared supervision), got {type(est).__name__}")
+    return est

@@ -106,27 +106,6 @@ def _push(k: float, b: float, pen: float, vn: float) -> float:
     return max(0.0, k * pen - b * vn)
 
 
-def _wall_frame(radius: float, arc_length: float) -> tuple[float, float]:
-    # cos and sin of the half angle, cached: contact() runs several times per tick and the arc
-    # changes far less often (a new estimate or stimulus), so this saves a division, a min
-    # and two trigonometric calls per call.
-    key = (radius, arc_length)
-    cs = _FRAMES.get(key)
-    if cs is None:
-        if radius <= 0:
-            alpha = MAX_HALF_ANGLE
-        else:
-            alpha = min(arc_length / (2.0 * radius), MAX_HALF_ANGLE)
-        cs = (math.cos(alpha), math.sin(alpha))
-        if len(_FRAMES) > 4096:  # the estimate wanders through many radii: keep it bounded
-            _FRAMES.clear()
-        _FRAMES[key] = cs
-    return cs
-
-
-_FRAMES: dict[tuple[float, float], tuple[float, float]] = {}
-
-
 # Coulomb friction is regularised below this sliding speed (m/s): the tangential force grows
 # linearly up to μ|F_n| instead of switching sign every sub-step while the probe stands still.
 FRICTION_SLIP_SPEED = 2e-3
@@ -168,7 +147,10 @@ def contact(arc: Arc, px: float, py: float, vx: float, vy: float, probe_radius: 
                 fy += ft * nx
         flags |= SURFACE
         deepest = pen
-    ca, sa = _wall_frame(radius, arc_length)
+    # cos and sin of the half angle (Arc.half_angle, inlined: this is the hot path). Computed
+    # each call: cheaper than a cache keyed on (radius, arc_length), compiled or not.
+    alpha = MAX_HALF_ANGLE if radius <= 0 else min(arc_length / (2.0 * radius), MAX_HALF_ANGLE)
+    ca, sa = math.cos(alpha), math.sin(alpha)
     # The two walls, unrolled (side = +1: along (sa, ca), normal (-ca, sa); side = -1: along
     # (-sa, ca), normal (ca, sa)). Most calls are far from both walls, so the distance to the
     # wall plane is tested before the extent along it.

@@ -9,6 +9,10 @@ kind, missing field, wrong type, NaN or infinite number, a value outside its pla
 with :class:`MessageError`, whose ``reason`` is a short tag that receivers count. Extra fields
 are ignored so that a newer sender of the same version can add optional information.
 
+Messages are treated as immutable once built, but they are not frozen dataclasses: a frozen
+dataclass costs five times as much to build (``object.__setattr__`` per field), and master and
+slave build one each per 1 kHz tick — a fifth of a lock-step tick went into that.
+
 Examples
 --------
 >>> wire = encode(Cmd(seq=1, t=0.5, pos=(0.0, 0.01)))
@@ -50,7 +54,7 @@ class MessageError(ValueError):
         self.reason = reason
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Message:
     """Base of all messages: a sequence number and the sender's send time (s)."""
 
@@ -59,7 +63,7 @@ class Message:
     t: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Cmd(Message):
     """master → slave: the handle position the probe should follow."""
 
@@ -67,7 +71,7 @@ class Cmd(Message):
     pos: Vec2
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class State(Message):
     """slave → master, every slave tick.
 
@@ -90,7 +94,7 @@ class State(Message):
     cmd_t: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Estimate(Message):
     """The circle model: master → anyone (estimated at the master), or slave → master (estimated
     at the slave, which the master then renders from).
@@ -109,7 +113,7 @@ class Estimate(Message):
     r_std: float = -1.0
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Env(Message):
     """anyone → slave: the environment of the next stimulus.
 
@@ -127,7 +131,7 @@ class Env(Message):
     wall_height: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Button(Message):
     """master → lab console: the haptic device's button, on every change and as a heartbeat.
 

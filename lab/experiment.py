@@ -32,8 +32,8 @@ from mmt.master.haptic import MODES, MasterConfig, TickRecord
 from mmt.netem.spec import parse_netem
 from mmt.slave.remote import ProbeConfig
 
-from .lockstep import LockstepConfig, build, run_ticks
-from .observer import ObserverParams, Percept, Population, SensoryNoise, decide, perceive
+from .lockstep import LockstepConfig, build, no_cycle_collection, run_ticks
+from .observer import ObserverParams, Percept, Population, SensoryNoise, decide, perceive, stops
 
 __all__ = ["DEFAULT_PROTOCOL", "ProtocolError", "Condition", "Protocol", "Trial",
            "TrialResult", "load_protocol", "plan", "run_trial", "explore"]
@@ -290,10 +290,11 @@ def explore(proto: Protocol, cond: Condition, arc: Arc, params: ObserverParams, 
         if (k + 1) % CHECK_EVERY:
             return False
         copy_upto(k + 1)
-        return perceive(cols, params, noise, upto=k + 1, period=proto.period).done
+        return stops(cols, params, noise, upto=k + 1, period=proto.period)
 
-    used = run_ticks(master, site, up, down, records, 0, proto.period, wire=False,
-                     stop=confident)
+    with no_cycle_collection():
+        used = run_ticks(master, site, up, down, records, 0, proto.period, wire=False,
+                         stop=confident)
     copy_upto(used)
     percept = perceive(cols, params, noise, upto=used, period=proto.period)
     return {n: c[:used] for n, c in cols.items()}, used, percept, master.counters

@@ -31,7 +31,7 @@ from mmt.slave.remote import env_from_arc
 
 from .children import Child
 from .experiment import CHECK_EVERY, Condition, Protocol, Trial, TrialResult
-from .observer import ObserverParams, SensoryNoise, decide, perceive
+from .observer import ObserverParams, SensoryNoise, decide, perceive, stops
 from .report import load_master_csv
 
 __all__ = ["LiveLab"]
@@ -142,7 +142,7 @@ class LiveLab:
             n = min(len(rec["x"]), ticks)
             used = n
             for k in range(CHECK_EVERY, n + 1, CHECK_EVERY):
-                if perceive(rec, params, noise, upto=k, period=proto.period).done:
+                if stops(rec, params, noise, upto=k, period=proto.period):
                     used = k
                     break
             percepts.append(perceive(rec, params, noise, upto=used, period=proto.period))

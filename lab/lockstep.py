@@ -17,7 +17,9 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+import gc
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,7 +34,8 @@ from mmt.netem.spec import parse_netem
 from mmt.slave.remote import ProbeConfig, RemoteSite
 from mmt.slave.sensors import SensorConfig
 
-__all__ = ["LockstepConfig", "LockstepResult", "simulate", "build", "run_ticks"]
+__all__ = ["LockstepConfig", "LockstepResult", "simulate", "build", "run_ticks",
+           "no_cycle_collection"]
 
 
 @dataclass(frozen=True)
@@ -64,16 +67,34 @@ class LockstepResult:
         return self.records[:, TickRecord._fields.index(name)]
 
 
+@contextlib.contextmanager
+def no_cycle_collection() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector for a simulation loop.
+
+    The loop builds a few short-lived objects per tick (messages, records, tuples) that
+    reference counting frees at once; the collector's generation-0 passes over them cost ~7 %
+    of a compiled tick and find nothing. Restored on exit (to what it was).
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def simulate(config: LockstepConfig) -> LockstepResult:
     """Run ``config`` and return the master's recording and counters."""
     master, site, up, down = build(config)
     ticks = int(round(config.duration / config.period))
     rows: list[TickRecord | None] = [None] * ticks  # a list: cheaper per tick than numpy rows
-    if config.master.estimate_at == "slave":
-        _run_estimating_slave(master, site, SlaveEstimation(config.slave_estimation), up, down,
-                              rows, config.period, config.wire)
-    else:
-        run_ticks(master, site, up, down, rows, 0, config.period, config.wire)
+    with no_cycle_collection():
+        if config.master.estimate_at == "slave":
+            _run_estimating_slave(master, site, SlaveEstimation(config.slave_estimation), up,
+                                  down, rows, config.period, config.wire)
+        else:
+            run_ticks(master, site, up, down, rows, 0, config.period, config.wire)
     records = np.array(rows, dtype=float).reshape(ticks, len(TickRecord._fields))
     return LockstepResult(config, records, master.counters)
 
@@ -129,26 +150,26 @@ def run_ticks(master: MasterController, site: RemoteSite, up: NetemLink, down: N
     The one loop both :func:`simulate` and the experiment runner use, so a stimulus switch
     (``site.set_env`` between calls) runs exactly the same logic as one long run.
     """
-    receive, step, site_step = master.receive, master.step, site.step
-    up_send, up_pop, down_send, down_pop = up.send, up.pop_due, down.send, down.pop_due_timed
+    # Methods are called on their objects, not bound to locals first: compiled
+    # (mmt.common.native), a call on a typed object is a direct C call.
     k = k0
     for k in range(k0, len(rows)):
         t = k * period
         if wire:
-            for t_rel, payload in down_pop(t):
-                receive(t_rel, decode(payload, State))
-            cmd, _estimate, record = step(t)
+            for t_rel, payload in down.pop_due_timed(t):
+                master.receive(t_rel, decode(payload, State))
+            cmd, _estimate, record = master.step(t)
             rows[k] = record
-            up_send(t, encode(cmd))
-            cmds = [decode(p, Cmd) for p in up_pop(t)]
-            down_send(t, encode(site_step(t, cmds)))
+            up.send(t, encode(cmd))
+            cmds = [decode(p, Cmd) for p in up.pop_due(t)]
+            down.send(t, encode(site.step(t, cmds)))
         else:
-            for t_rel, state in down_pop(t):
-                receive(t_rel, state)
-            cmd, _estimate, record = step(t)
+            for t_rel, state in down.pop_due_timed(t):
+                master.receive(t_rel, state)
+            cmd, _estimate, record = master.step(t)
             rows[k] = record
-            up_send(t, cmd)
-            down_send(t, site_step(t, up_pop(t)))
+            up.send(t, cmd)
+            down.send(t, site.step(t, up.pop_due(t)))
         if stop is not None and stop(k, record):
             return k + 1
     return k + 1 if len(rows) > k0 else k0

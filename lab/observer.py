@@ -46,7 +46,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import signal
 
-__all__ = ["ObserverParams", "Population", "make_subjects", "Percept", "perceive",
+__all__ = ["ObserverParams", "Population", "make_subjects", "Percept", "perceive", "stops",
            "SensoryNoise", "sweeps", "decide"]
 
 
@@ -173,25 +173,46 @@ def sweeps(vx: np.ndarray, used: np.ndarray, min_len: int = 200) -> list[np.ndar
     return [seg for seg in np.split(idx, breaks) if seg.size >= min_len]
 
 
-def perceive(rec: dict[str, np.ndarray], params: ObserverParams, noise: SensoryNoise,
-             upto: int | None = None, period: float = 1e-3) -> Percept:
-    """The percept from the first ``upto`` ticks of the recording ``rec`` (columns x, y, vx,
-    fx, fy), ``period`` s apart."""
-    n = len(rec["x"]) if upto is None else upto
+def _sensed(rec: dict[str, np.ndarray], params: ObserverParams, noise: SensoryNoise, n: int):
     x = rec["x"][:n] + noise.dx[:n]
     y = rec["y"][:n] + noise.dy[:n]
     fx, fy, vx = rec["fx"][:n], rec["fy"][:n], rec["vx"][:n]
     psi = np.arctan2(fx, fy) + noise.dpsi[:n]
     used = _usable(x, vx, fx, fy, params)
-    strokes = sweeps(vx, used)
-    full = [s for s in strokes if np.ptp(x[s]) >= 0.04]  # wall to wall, not a fragment
+    full = [s for s in sweeps(vx, used) if np.ptp(x[s]) >= 0.04]  # wall to wall
+    return x, y, psi, used, full
+
+
+def _stopping(x, y, psi, full, params: ObserverParams, n: int, period: float
+              ) -> tuple[bool, bool]:
+    """(confident, gave_up): the stopping rule, from the wall-to-wall sweeps so far."""
     confident = False
     if len(full) >= params.min_sweeps:
         k1 = _combine(*_cues(x[full[-1]], y[full[-1]], psi[full[-1]]), params)
         k2 = _combine(*_cues(x[full[-2]], y[full[-2]], psi[full[-2]]), params)
         confident = bool(math.isfinite(k1) and math.isfinite(k2)
                          and abs(k1 - k2) <= params.agree * 0.5 * abs(k1 + k2))
-    gave_up = not full and n * period >= params.give_up
+    return confident, not full and n * period >= params.give_up
+
+
+def stops(rec: dict[str, np.ndarray], params: ObserverParams, noise: SensoryNoise,
+          upto: int | None = None, period: float = 1e-3) -> bool:
+    """Whether the observer stops after the first ``upto`` ticks: ``perceive(...).done``
+    without the percept itself (checked every 250 ms of an exploration, so it is kept cheap).
+    """
+    n = len(rec["x"]) if upto is None else upto
+    x, y, psi, _used, full = _sensed(rec, params, noise, n)
+    confident, gave_up = _stopping(x, y, psi, full, params, n, period)
+    return confident or gave_up
+
+
+def perceive(rec: dict[str, np.ndarray], params: ObserverParams, noise: SensoryNoise,
+             upto: int | None = None, period: float = 1e-3) -> Percept:
+    """The percept from the first ``upto`` ticks of the recording ``rec`` (columns x, y, vx,
+    fx, fy), ``period`` s apart."""
+    n = len(rec["x"]) if upto is None else upto
+    x, y, psi, used, full = _sensed(rec, params, noise, n)
+    confident, gave_up = _stopping(x, y, psi, full, params, n, period)
     sel = np.flatnonzero(used)
     path, slope = _cues(x[sel], y[sel], psi[sel])
     return Percept(_combine(path, slope, params), path, slope, int(sel.size), len(full),

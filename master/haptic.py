@@ -245,11 +245,13 @@ class MasterController:
                                 samples=model.samples, r_std=_std(self.estimator.r_std))
         rfx, rfy = latest.force if latest is not None else (0.0, 0.0)
         m = model
-        record = TickRecord(
+        # tuple.__new__ with the fields ready: a named tuple's own __new__ is Python code, five
+        # times the cost (compiled or not), and this runs every tick.
+        record = tuple.__new__(TickRecord, (
             t, reading.x, reading.y, reading.vx, reading.vy, fx, fy, rfx, rfy,
             latest.contact if latest is not None else 0,
             m.a if m else math.nan, m.b if m else math.nan, m.r if m else math.nan,
             int(m.converged) if m else 0, m.samples if m else 0, self._last_rtt, c.energy,
             self.gate.gain,
-        )
+        ))
         return cmd, estimate, record

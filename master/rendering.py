@@ -58,7 +58,8 @@ class MmtRenderer:
         r = max(model.r, 0.0)
         if arc is not None and arc.cx == model.a and arc.cy == model.b and arc.radius == r:
             return arc  # unchanged model: no new object
-        return Arc(model.a, model.b, r, cfg.arc_length, cfg.wall_height)
+        # (tuple.__new__: a named tuple's __new__ is Python code; this runs every tick)
+        return tuple.__new__(Arc, (model.a, model.b, r, cfg.arc_length, cfg.wall_height))
 
     def _force(self, arc: Arc | None, x: float, y: float, vx: float, vy: float,
                probe_radius: float) -> tuple[float, float]:
@@ -166,7 +167,7 @@ class ForceGate:
         else:
             self.gain = max(0.0, self.gain - step)
         fx, fy = fx * self.gain, fy * self.gain
-        if not (math.isfinite(fx) and math.isfinite(fy)):
+        if not (fx - fx == 0.0 and fy - fy == 0.0):  # NaN or ±inf (math.isfinite, inlined)
             return 0.0, 0.0
         mag = math.hypot(fx, fy)
         if mag > self.max_force:
