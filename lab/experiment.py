@@ -287,14 +287,12 @@ def explore(proto: Protocol, cond: Condition, arc: Arc, params: ObserverParams, 
             copied = n
 
     def confident(k: int, _record: TickRecord) -> bool:
-        if (k + 1) % CHECK_EVERY:
-            return False
         copy_upto(k + 1)
         return stops(cols, params, noise, upto=k + 1, period=proto.period)
 
     with no_cycle_collection():
         used = run_ticks(master, site, up, down, records, 0, proto.period, wire=False,
-                         stop=confident)
+                         stop=confident, stop_every=CHECK_EVERY)
     copy_upto(used)
     percept = perceive(cols, params, noise, upto=used, period=proto.period)
     return {n: c[:used] for n, c in cols.items()}, used, percept, master.counters

@@ -143,9 +143,11 @@ def build(config: LockstepConfig) -> tuple[MasterController, RemoteSite, NetemLi
 
 def run_ticks(master: MasterController, site: RemoteSite, up: NetemLink, down: NetemLink,
               rows: np.ndarray | list, k0: int, period: float, wire: bool = True,
-              stop: Callable[[int, TickRecord], bool] | None = None) -> int:
+              stop: Callable[[int, TickRecord], bool] | None = None,
+              stop_every: int = 1) -> int:
     """Step the loop for ``len(rows) - k0`` ticks from tick ``k0``, writing each record to
-    ``rows[k]``; ``stop(k, record)`` returning true ends it early. Returns the next tick.
+    ``rows[k]``; ``stop(k, record)``, asked after every ``stop_every``-th tick (when
+    ``(k + 1) % stop_every == 0``), returning true ends it early. Returns the next tick.
 
     The one loop both :func:`simulate` and the experiment runner use, so a stimulus switch
     (``site.set_env`` between calls) runs exactly the same logic as one long run.
@@ -170,6 +172,6 @@ def run_ticks(master: MasterController, site: RemoteSite, up: NetemLink, down: N
             rows[k] = record
             up.send(t, cmd)
             down.send(t, site.step(t, up.pop_due(t)))
-        if stop is not None and stop(k, record):
+        if stop is not None and (k + 1) % stop_every == 0 and stop(k, record):
             return k + 1
     return k + 1 if len(rows) > k0 else k0

@@ -240,9 +240,9 @@ class MasterController:
                 self.config.estimate_at == "master":  # the slave's are not sent back
             self._next_estimate = t + self.config.estimate_period
             self._est_seq += 1
-            estimate = Estimate(seq=self._est_seq, t=t, env_id=model.env_id, a=model.a,
-                                b=model.b, r=model.r, converged=model.converged,
-                                samples=model.samples, r_std=_std(self.estimator.r_std))
+            # positional, in field order: seq, t, env_id, a, b, r, converged, samples, r_std
+            estimate = Estimate(self._est_seq, t, model.env_id, model.a, model.b, model.r,
+                                model.converged, model.samples, _std(self.estimator.r_std))
         rfx, rfy = latest.force if latest is not None else (0.0, 0.0)
         m = model
         # tuple.__new__ with the fields ready: a named tuple's own __new__ is Python code, five

@@ -49,8 +49,10 @@ lag-1 correlation:
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from itertools import count
@@ -66,6 +68,10 @@ __all__ = ["LinkCounters", "NetemLink", "flip_bit"]
 T = TypeVar("T")
 
 _BLOCK = 1024
+
+
+def _release(entry: tuple[float, float, int, Any]) -> float:
+    return entry[0]
 _SQRT2 = math.sqrt(2.0)
 _STREAMS = ("loss", "duplicate", "corrupt", "reorder", "delay", "slot", "bit")
 
@@ -216,6 +222,10 @@ class NetemLink(Generic[T]):
         # Queue entries: (release, order, became-head time, size, item); order breaks ties in
         # arrival order, and reordered packets take negative orders to go first.
         self._heap: list[tuple[float, int, float, int, T]] = []
+        # Plain delay (no jitter, loss, rate...: what the lock-step loop mostly runs): release
+        # times only grow, so the queue is a FIFO of (release, arrival, size, item) — a deque,
+        # no heap comparisons. Exactly one of the two holds packets (set_spec moves them).
+        self._fifo: deque[tuple[float, float, int, T]] = deque()
         self._order = count()
         self._front = count(-1, -1)
         self._last_release = -math.inf
@@ -262,9 +272,21 @@ class NetemLink(Generic[T]):
         had_slot = self._has_slot
         self.spec = spec
         self._configure(spec)
+        self._migrate()
         if spec.has_slot and not had_slot:
             self._slot_next = -math.inf
             self._slot_checked = None
+
+    def _migrate(self) -> None:
+        """Move queued packets into the queue the current mode uses, release times kept."""
+        if self._plain and self._heap:
+            entries = sorted(self._heap)  # the heap's own release order
+            self._heap = []
+            self._fifo.extend((r, arrival, size, item) for r, _o, arrival, size, item in entries)
+        elif not self._plain and self._fifo:
+            for release, arrival, size, item in self._fifo:
+                heapq.heappush(self._heap, (release, next(self._order), arrival, size, item))
+            self._fifo.clear()
 
     # -- decisions -------------------------------------------------------------------------
 
@@ -354,16 +376,18 @@ class NetemLink(Generic[T]):
         if self._plain:
             # Fast path for plain delay (and limit): what the lock-step loop mostly runs; the
             # same steps as _push, inlined.
-            heap = self._heap
-            if len(heap) >= self._limit:
+            fifo = self._fifo
+            if len(fifo) >= self._limit:
                 self._n["dropped_limit"] += 1
                 return False
             release = t + self._delay
             if release > t:
                 self._n["delayed"] += 1
-            if release > self._last_release:
+            if release >= self._last_release:
                 self._last_release = release
-            heapq.heappush(heap, (release, next(self._order), t, size, item))
+                fifo.append((release, t, size, item))
+            else:  # an arrival time earlier than the last one: keep release order, ties FIFO
+                bisect.insort_right(fifo, (release, t, size, item), key=_release)
             return True
         return self._enqueue(t, item, size, True)
 
@@ -386,7 +410,7 @@ class NetemLink(Generic[T]):
         if spec.corrupt and self._corrupt_chain(self._u["corrupt"]()):
             item = self._corrupt_fn(item, self._u["bit"]())
             n["corrupted"] += 1
-        if len(self._heap) >= spec.limit:
+        if len(self) >= spec.limit:
             n["dropped_limit"] += 1  # the clone, never queued, is not counted at all
             return False
         if copies == 2:
@@ -446,6 +470,13 @@ class NetemLink(Generic[T]):
         """Like :meth:`pop_due` but with each item's release time."""
         heap = self._heap
         out: list[tuple[float, T]] = []
+        fifo = self._fifo
+        if fifo:
+            while fifo and fifo[0][0] <= t:
+                release, _arrival, _size, item = fifo.popleft()
+                out.append((release, item))
+            self._released += len(out)
+            return out
         if not heap:
             return out
         if not self._has_slot:
@@ -474,6 +505,13 @@ class NetemLink(Generic[T]):
 
     def pop_due(self, t: float) -> list[T]:
         """Remove and return the items whose release time is ``<= t``, in release order."""
+        fifo = self._fifo
+        if fifo:
+            out = []
+            while fifo and fifo[0][0] <= t:
+                out.append(fifo.popleft()[3])
+            self._released += len(out)
+            return out
         heap = self._heap
         if not heap or heap[0][0] > t:
             return []
@@ -487,6 +525,8 @@ class NetemLink(Generic[T]):
 
     def next_release(self) -> float | None:
         """The earliest pending release time, or None if nothing is queued."""
+        if self._fifo:
+            return self._fifo[0][0]
         if not self._heap:
             return None
         if self._has_slot:
@@ -494,11 +534,11 @@ class NetemLink(Generic[T]):
         return self._heap[0][0]
 
     def __len__(self) -> int:
-        return len(self._heap)
+        return len(self._heap) + len(self._fifo)
 
     @property
     def counters(self) -> LinkCounters:
         """A snapshot of the counters."""
         return LinkCounters(received=self._received, released=self._released,
-                            queued=len(self._heap), **self._n)
+                            queued=len(self), **self._n)
 
