@@ -61,9 +61,18 @@ def _run(pure: bool) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.skipif(native.status() != "compiled",
-                    reason=f"the compiled build is not in use here: {native.status()}")
+def _require_compiled() -> None:
+    """Skip without a compiled build — but fail where one must exist (CI sets
+    MMT_REQUIRE_NATIVE: the machine has the compiler, so a broken build must not hide)."""
+    if native.status() != "compiled":
+        why = f"the compiled build is not in use here: {native.status()}"
+        if os.environ.get("MMT_REQUIRE_NATIVE"):
+            pytest.fail(why + " (MMT_REQUIRE_NATIVE is set)")
+        pytest.skip(why)
+
+
 def test_compiled_and_pure_runs_are_identical():
+    _require_compiled()
     compiled, pure = _run(pure=False), _run(pure=True)
     assert compiled["status"] == "compiled"
     assert pure["status"].startswith("pure")
@@ -81,9 +90,8 @@ def test_pure_is_forced_by_the_environment():
     assert path.endswith("haptic.py")
 
 
-@pytest.mark.skipif(native.status() != "compiled",
-                    reason=f"the compiled build is not in use here: {native.status()}")
 def test_a_changed_source_means_pure(tmp_path, monkeypatch):
+    _require_compiled()
     manifest = json.loads(native.MANIFEST.read_text())
     manifest["sources"]["mmt.master.haptic"] = "0" * 64  # as if haptic.py had been edited
     fake = tmp_path / "native.json"
