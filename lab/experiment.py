@@ -203,6 +203,17 @@ class Trial:
     offset_comp: float
     seed: int
 
+    def answer(self, second_more_convex: bool) -> str:
+        """The row's answer, ``"comparison"`` or ``"reference"``, from which stimulus (in the
+        order presented) felt more convex."""
+        return "comparison" if second_more_convex != self.comparison_first else "reference"
+
+    def is_correct(self, answer: str) -> bool:
+        """Whether ``answer`` is right: the smaller radius is the more convex; a comparison
+        equal to the reference has no right answer (never correct)."""
+        truth = "comparison" if self.r_comp < self.r_ref else "reference"
+        return answer == truth and not math.isclose(self.r_comp, self.r_ref)
+
     @property
     def stimuli(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """(radius, offset) of the first and of the second stimulus explored."""
@@ -315,9 +326,6 @@ def run_trial(proto: Protocol, trial: Trial, params: ObserverParams) -> TrialRes
         force = max(force, counters.max_force)
         energy += counters.energy
     second = decide(percepts[0], percepts[1], params, np.random.default_rng(sim_seeds[2]))
-    comparison = (second == 1) != trial.comparison_first
-    answer = "comparison" if comparison else "reference"
-    truth = "comparison" if trial.r_comp < trial.r_ref else "reference"
-    return TrialResult(trial, answer, answer == truth and not math.isclose(
-        trial.r_comp, trial.r_ref), (times[0], times[1]), (percepts[0], percepts[1]),
-        force, energy)
+    answer = trial.answer(second == 1)
+    return TrialResult(trial, answer, trial.is_correct(answer), (times[0], times[1]),
+                       (percepts[0], percepts[1]), force, energy)

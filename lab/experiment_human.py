@@ -186,12 +186,9 @@ def human_result(trial: Trial, answer: int, explore: tuple[float, float], max_fo
     comparison equal to the reference is never correct)."""
     if answer not in (1, 2):
         raise ValueError(f"answer must be 1 or 2, got {answer!r}")
-    chose_comparison = (answer == 1) == trial.comparison_first
-    chosen = "comparison" if chose_comparison else "reference"
-    truth = "comparison" if trial.r_comp < trial.r_ref else "reference"
-    correct = chosen == truth and not math.isclose(trial.r_comp, trial.r_ref)
-    return TrialResult(trial, chosen, correct, explore, (NO_PERCEPT, NO_PERCEPT), max_force,
-                       energy)
+    chosen = trial.answer(answer == 2)
+    return TrialResult(trial, chosen, trial.is_correct(chosen), explore,
+                       (NO_PERCEPT, NO_PERCEPT), max_force, energy)
 
 
 def trial_header(trial: Trial, per_subject: int, subjects: int) -> str:

@@ -150,8 +150,6 @@ class LiveLab:
             if n:
                 force = max(force, float(np.nanmax(np.hypot(rec["fx"][:n], rec["fy"][:n]))))
         second = decide(percepts[0], percepts[1], params, np.random.default_rng(seeds[2]))
-        comparison = (second == 1) != trial.comparison_first
-        answer = "comparison" if comparison else "reference"
-        truth = "comparison" if trial.r_comp < trial.r_ref else "reference"
-        return TrialResult(trial, answer, answer == truth, (times[0], times[1]),
+        answer = trial.answer(second == 1)
+        return TrialResult(trial, answer, trial.is_correct(answer), (times[0], times[1]),
                            (percepts[0], percepts[1]), force, float("nan"))
