@@ -31,6 +31,7 @@ import os
 import shutil
 import sys
 import sysconfig
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -162,7 +163,10 @@ def build(verbose: bool = False) -> str:
         raise SystemExit(f"mmt native: needs mypy and setuptools ({err.name} missing): "
                          "pip install 'mmt-telehaptics[native]'") from None
     root = _HERE.parent
-    work = root / "build" / "native"
+    # A source checkout keeps its build files in build/ (git-ignored); an installed package
+    # has no such place, so there they go to a temporary folder.
+    checkout = (root / "pyproject.toml").exists()
+    work = root / "build" / "native" if checkout else Path(tempfile.mkdtemp(prefix="mmt-native-"))
     stage = work / "src"
     for old in (stage, work / "lib"):  # nothing of an earlier build may be copied back
         shutil.rmtree(old, ignore_errors=True)

@@ -218,6 +218,36 @@ def test_set_spec_keeps_the_queue() -> None:
     assert link.counters.received == 11
 
 
+def test_set_spec_between_plain_and_impaired_keeps_release_times() -> None:
+    # Plain delay queues in a FIFO, anything else in a heap: switching either way must keep
+    # every queued packet, its release time and the release order.
+    link: NetemLink = NetemLink(parse_netem("delay 50ms"), seed=3)
+    sent = {}
+    for i in range(20):  # plain: releases at i ms + 50 ms
+        link.send(i * DT, ("a", i))
+        sent[("a", i)] = i * DT + 0.050
+    link.set_spec(parse_netem("delay 20ms 5ms"))  # impaired: jitter
+    assert len(link) == 20 and link.next_release() == pytest.approx(0.050)
+    for i in range(20, 40):
+        link.send(i * DT, ("b", i))
+    link.set_spec(parse_netem("delay 30ms"))  # plain again, with jittered packets queued
+    for i in range(40, 60):
+        link.send(i * DT, ("c", i))
+        sent[("c", i)] = i * DT + 0.030
+    out = link.pop_due_timed(1.0)
+    assert len(out) == 60 and len(link) == 0
+    assert {item for _, item in out} == {("a", i) for i in range(20)} | \
+        {("b", i) for i in range(20, 40)} | {("c", i) for i in range(40, 60)}
+    releases = [r for r, _ in out]
+    assert releases == sorted(releases)  # released in release-time order
+    for r, item in out:
+        if item in sent:  # the plain ones: exactly their own arrival + delay
+            assert r == pytest.approx(sent[item], abs=1e-12)
+        else:  # jittered: within delay ± jitter of arrival (uniform, the default table)
+            assert 0.015 - 1e-9 <= r - item[1] * DT <= 0.025 + 1e-9
+    assert link.counters.received == 60 and link.counters.released == 60
+
+
 def test_everything_is_deterministic() -> None:
     text = ("delay 20ms 5ms 30% distribution paretonormal loss gemodel 2% 20% 50% 1% "
             "duplicate 5% corrupt 5% reorder 10% gap 3 slot 1ms 3ms packets 5 limit 5000")
