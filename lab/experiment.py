@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,6 +60,12 @@ class Condition:
 
     def master_config(self) -> MasterConfig:
         return MasterConfig(mode=self.mode, estimator=EstimatorConfig(**self.estimator))
+
+    @property
+    def corrupts(self) -> bool:
+        """Whether its netem corrupts messages: then they must cross as bytes (the wire on),
+        since a corrupted bit can only be applied to, and rejected from, an encoded message."""
+        return any(parse_netem(spec).corrupt > 0 for spec in (self.up, self.down))
 
     @property
     def rtt_hint(self) -> str:
@@ -255,6 +262,7 @@ class TrialResult:
     percepts: tuple[Percept, Percept]
     max_force: float
     energy: float
+    rejected: int = 0  # messages dropped as undecodable (a corrupting netem), both stimuli
 
     @property
     def explore_ref_comp(self) -> tuple[float, float]:
@@ -267,10 +275,12 @@ def _arc(proto: Protocol, radius: float, offset: float) -> Arc:
 
 
 def explore(proto: Protocol, cond: Condition, arc: Arc, params: ObserverParams, seed: int,
-            noise: SensoryNoise) -> tuple[dict[str, np.ndarray], int, Percept, Any]:
+            noise: SensoryNoise) -> tuple[dict[str, np.ndarray], int, Percept, Any, int]:
     """One stimulus in lock-step until the observer is confident (checked every
     ``CHECK_EVERY`` ticks) or ``max_explore``; returns the recording's columns (all ticks
-    run), the number of ticks, the final percept and the master's counters."""
+    run), the number of ticks, the final percept, the master's counters and the number of
+    messages rejected as undecodable (only a corrupting netem makes any: the wire is on then).
+    """
     ticks = int(round(proto.max_explore / proto.period))
     config = LockstepConfig(
         arc=arc, master=cond.master_config(),
@@ -282,7 +292,7 @@ def explore(proto: Protocol, cond: Condition, arc: Arc, params: ObserverParams, 
                                 start=(0.0, proto.offset_max + START_ABOVE)),
         probe=ProbeConfig(start=(0.0, proto.offset_max + START_ABOVE)),
         up=cond.up, down=cond.down, duration=proto.max_explore, period=proto.period,
-        seed=seed, wire=False)
+        seed=seed, wire=cond.corrupts)
     master, site, up, down = build(config)
     rows = np.empty((ticks, len(TickRecord._fields)))
     cols = {name: rows[:, i] for i, name in enumerate(TickRecord._fields)}
@@ -301,12 +311,14 @@ def explore(proto: Protocol, cond: Condition, arc: Arc, params: ObserverParams, 
         copy_upto(k + 1)
         return stops(cols, params, noise, upto=k + 1, period=proto.period)
 
+    rejected: Counter[str] = Counter()  # with a corrupting netem: dropped, counted
     with no_cycle_collection():
-        used = run_ticks(master, site, up, down, records, 0, proto.period, wire=False,
-                         stop=confident, stop_every=CHECK_EVERY)
+        used = run_ticks(master, site, up, down, records, 0, proto.period, wire=config.wire,
+                         stop=confident, stop_every=CHECK_EVERY, rejects=rejected)
     copy_upto(used)
     percept = perceive(cols, params, noise, upto=used, period=proto.period)
-    return {n: c[:used] for n, c in cols.items()}, used, percept, master.counters
+    return ({n: c[:used] for n, c in cols.items()}, used, percept, master.counters,
+            sum(rejected.values()))
 
 
 def run_trial(proto: Protocol, trial: Trial, params: ObserverParams) -> TrialResult:
@@ -315,17 +327,18 @@ def run_trial(proto: Protocol, trial: Trial, params: ObserverParams) -> TrialRes
     ss = np.random.SeedSequence(trial.seed)
     sim_seeds = ss.spawn(3)
     ticks = int(round(proto.max_explore / proto.period))
-    percepts, times, force, energy = [], [], 0.0, 0.0
+    percepts, times, force, energy, rejected = [], [], 0.0, 0.0, 0
     for i, (radius, offset) in enumerate(trial.stimuli):
         noise = SensoryNoise(params, ticks, proto.period, sim_seeds[i])
         sim_seed = int(sim_seeds[i].generate_state(1)[0])
-        _, used, percept, counters = explore(proto, cond, _arc(proto, radius, offset), params,
-                                             sim_seed, noise)
+        _, used, percept, counters, dropped = explore(
+            proto, cond, _arc(proto, radius, offset), params, sim_seed, noise)
         percepts.append(percept)
         times.append(used * proto.period)
         force = max(force, counters.max_force)
         energy += counters.energy
+        rejected += dropped
     second = decide(percepts[0], percepts[1], params, np.random.default_rng(sim_seeds[2]))
     answer = trial.answer(second == 1)
     return TrialResult(trial, answer, trial.is_correct(answer), (times[0], times[1]),
-                       (percepts[0], percepts[1]), force, energy)
+                       (percepts[0], percepts[1]), force, energy, rejected)

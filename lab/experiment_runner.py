@@ -48,18 +48,19 @@ def run_protocol(proto: Protocol, out: Path, *, resume: bool = False,
     jobs = [(proto, t, subjects[t.subject - 1]) for t in trials]
     start = time.perf_counter()
     n_proc = processes or os.cpu_count() or 1
-    done = 0
+    done = rejected = 0
     try:
         with _progress(progress, len(jobs)) as advance:
             for res in _results(jobs, n_proc, runner):
                 log.write(res)
                 done += 1
+                rejected += res.rejected
                 advance()
                 if on_result is not None:
                     on_result(res)
     finally:
         log.close()
-    return {"trials_run": done, "wall_s": time.perf_counter() - start,
+    return {"trials_run": done, "rejected": rejected, "wall_s": time.perf_counter() - start,
             "processes": 1 if runner is not None else n_proc}
 
 

@@ -247,6 +247,9 @@ def cmd_run(args: Any) -> int:
             live.close()
     print(f"mmt-lab: {stats['trials_run']} trials in {stats['wall_s']:.1f} s on "
           f"{stats['processes']} process(es) -> {args.out}", file=sys.stderr)
+    if stats.get("rejected"):
+        print(f"mmt-lab: {stats['rejected']} messages rejected as undecodable on the way "
+              "(the conditions' netem corrupts them) and dropped", file=sys.stderr)
     return 0
 
 

@@ -19,20 +19,24 @@ from __future__ import annotations
 
 import contextlib
 import gc
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
 from mmt.common.estimator_publish import SlaveEstimation, SlaveEstimationConfig
 from mmt.common.geometry import Arc
-from mmt.common.messages import Cmd, Estimate, MessageError, State, decode, encode
+from mmt.common.messages import Cmd, Estimate, Message, MessageError, State, decode, encode
 from mmt.master.devices import OperatorConfig, SimulatedOperator
 from mmt.master.haptic import MasterConfig, MasterController, MasterCounters, TickRecord
 from mmt.netem.link import NetemLink
 from mmt.netem.spec import parse_netem
 from mmt.slave.remote import ProbeConfig, RemoteSite
 from mmt.slave.sensors import SensorConfig
+
+M = TypeVar("M", bound=Message)
 
 __all__ = ["LockstepConfig", "LockstepResult", "simulate", "build", "run_ticks",
            "no_cycle_collection"]
@@ -62,6 +66,9 @@ class LockstepResult:
     config: LockstepConfig
     records: np.ndarray  # one row per tick, columns TickRecord._fields
     counters: MasterCounters
+    # Messages the receiving side rejected (a netem ``corrupt`` can break one), counted by
+    # "<kind>/<reason>" as the processes count them, e.g. {"state/kind": 3}.
+    rejected: dict[str, int] = field(default_factory=dict)
 
     def column(self, name: str) -> np.ndarray:
         return self.records[:, TickRecord._fields.index(name)]
@@ -89,33 +96,62 @@ def simulate(config: LockstepConfig) -> LockstepResult:
     master, site, up, down = build(config)
     ticks = int(round(config.duration / config.period))
     rows: list[TickRecord | None] = [None] * ticks  # a list: cheaper per tick than numpy rows
+    rejected: Counter[str] = Counter()
     with no_cycle_collection():
         if config.master.estimate_at == "slave":
             _run_estimating_slave(master, site, SlaveEstimation(config.slave_estimation), up,
-                                  down, rows, config.period, config.wire)
+                                  down, rows, config.period, config.wire, rejected)
         else:
-            run_ticks(master, site, up, down, rows, 0, config.period, config.wire)
+            run_ticks(master, site, up, down, rows, 0, config.period, config.wire,
+                      rejects=rejected)
     records = np.array(rows, dtype=float).reshape(ticks, len(TickRecord._fields))
-    return LockstepResult(config, records, master.counters)
+    return LockstepResult(config, records, master.counters, dict(rejected))
 
 
-def _decode_down(payload: bytes) -> State | Estimate:
+def _checked(payload: bytes, kind: type[M], rejects: Counter[str] | None) -> M | None:
+    """``decode``; a message that does not fit is counted in ``rejects`` and dropped (None),
+    as a process's subscriber does — or raised if there is nothing to count it in."""
+    try:
+        return decode(payload, kind)
+    except MessageError as err:
+        if rejects is None:
+            raise
+        rejects[f"{kind.KIND}/{err.reason}"] += 1
+        return None
+
+
+def _decode_down(payload: bytes, rejects: Counter[str] | None) -> State | Estimate | None:
     try:
         return decode(payload, State)
     except MessageError as err:
         if err.reason != "kind":
-            raise
-        return decode(payload, Estimate)
+            if rejects is None:
+                raise
+            rejects[f"state/{err.reason}"] += 1
+            return None
+    return _checked(payload, Estimate, rejects)
+
+
+def _checked_all(payloads: list[bytes], kind: type[M], rejects: Counter[str] | None
+                 ) -> list[M]:
+    out = []
+    for payload in payloads:
+        msg = _checked(payload, kind, rejects)
+        if msg is not None:
+            out.append(msg)
+    return out
 
 
 def _run_estimating_slave(master: MasterController, site: RemoteSite, slave: SlaveEstimation,
                           up: NetemLink, down: NetemLink, rows: np.ndarray | list,
-                          period: float, wire: bool) -> None:
+                          period: float, wire: bool, rejects: Counter[str] | None) -> None:
     """The loop with the estimator at the slave: it sends models and a few states."""
     for k in range(len(rows)):
         t = k * period
         for t_rel, item in down.pop_due_timed(t):
-            msg = _decode_down(item) if wire else item
+            msg = _decode_down(item, rejects) if wire else item
+            if msg is None:
+                continue
             if isinstance(msg, Estimate):
                 master.receive_estimate(t_rel, msg)
             else:
@@ -123,7 +159,7 @@ def _run_estimating_slave(master: MasterController, site: RemoteSite, slave: Sla
         cmd, _estimate, record = master.step(t)
         rows[k] = record
         up.send(t, encode(cmd) if wire else cmd)
-        cmds = [decode(p, Cmd) for p in up.pop_due(t)] if wire else up.pop_due(t)
+        cmds = _checked_all(up.pop_due(t), Cmd, rejects) if wire else up.pop_due(t)
         state, estimate = slave.step(site.step(t, cmds))
         for msg in (state, estimate):
             if msg is not None:
@@ -144,13 +180,15 @@ def build(config: LockstepConfig) -> tuple[MasterController, RemoteSite, NetemLi
 def run_ticks(master: MasterController, site: RemoteSite, up: NetemLink, down: NetemLink,
               rows: np.ndarray | list, k0: int, period: float, wire: bool = True,
               stop: Callable[[int, TickRecord], bool] | None = None,
-              stop_every: int = 1) -> int:
+              stop_every: int = 1, rejects: Counter[str] | None = None) -> int:
     """Step the loop for ``len(rows) - k0`` ticks from tick ``k0``, writing each record to
     ``rows[k]``; ``stop(k, record)``, asked after every ``stop_every``-th tick (when
     ``(k + 1) % stop_every == 0``), returning true ends it early. Returns the next tick.
 
     The one loop both :func:`simulate` and the experiment runner use, so a stimulus switch
-    (``site.set_env`` between calls) runs exactly the same logic as one long run.
+    (``site.set_env`` between calls) runs exactly the same logic as one long run. With the
+    wire on, a message the far side cannot decode (netem ``corrupt``) is counted in
+    ``rejects`` and dropped, or raises ``MessageError`` if ``rejects`` is None.
     """
     # Methods are called on their objects, not bound to locals first: compiled
     # (mmt.common.native), a call on a typed object is a direct C call.
@@ -159,12 +197,13 @@ def run_ticks(master: MasterController, site: RemoteSite, up: NetemLink, down: N
         t = k * period
         if wire:
             for t_rel, payload in down.pop_due_timed(t):
-                master.receive(t_rel, decode(payload, State))
+                state = _checked(payload, State, rejects)
+                if state is not None:
+                    master.receive(t_rel, state)
             cmd, _estimate, record = master.step(t)
             rows[k] = record
             up.send(t, encode(cmd))
-            cmds = [decode(p, Cmd) for p in up.pop_due(t)]
-            down.send(t, encode(site.step(t, cmds)))
+            down.send(t, encode(site.step(t, _checked_all(up.pop_due(t), Cmd, rejects))))
         else:
             for t_rel, state in down.pop_due_timed(t):
                 master.receive(t_rel, state)
