@@ -59,6 +59,8 @@ from collections import deque
 from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
+from mypy_extensions import mypyc_attr
+
 from .rls import FastRls, RlsCore, make_core
 
 __all__ = ["EstimatorConfig", "CircleModel", "Supervisor", "SupervisedEstimator", "PaperRls"]
@@ -93,6 +95,10 @@ class EstimatorConfig:
             lam = getattr(self, name)
             if not 0.5 < lam <= 1.0:
                 raise ValueError(f"{name} must be in (0.5, 1], got {lam}")
+        for name in ("window", "min_samples", "jump_samples"):
+            # (compiled, a float here is a TypeError before this runs; the same refusal pure)
+            if type(getattr(self, name)) is not int:
+                raise ValueError(f"{name} must be a whole number, got {getattr(self, name)!r}")
         if self.window < 2 or self.min_samples < 1 or self.jump_samples < 1:
             raise ValueError("window, min_samples and jump_samples must be positive")
 
@@ -198,6 +204,9 @@ class Supervisor:
         return sum(e2) / len(e2) if e2 else math.nan
 
 
+# Compiled (mmt.common.native), a class is closed to Python subclasses unless it says so; this
+# one is the documented way to add an estimator, so it stays open (its own calls stay native).
+@mypyc_attr(allow_interpreted_subclasses=True)
 class SupervisedEstimator:
     """An estimator of the circle run by a :class:`Supervisor` (the template of all of them).
 
@@ -289,6 +298,7 @@ class SupervisedEstimator:
         return 0.0
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # (open to Python subclasses, compiled too)
 class PaperRls(SupervisedEstimator):
     """The paper's RLS circle estimator with a definition of convergence and of reset.
 

@@ -35,6 +35,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from mypy_extensions import mypyc_attr
+
 from .estimator import EstimatorConfig, SupervisedEstimator
 
 __all__ = ["CircleMoments", "Centred", "Fit", "TaubinFit", "WindowedTaubinFit", "KasaFit"]
@@ -198,6 +200,7 @@ class CircleMoments:
         return x
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # (open to Python subclasses, compiled too)
 class TaubinFit(SupervisedEstimator):
     """Recursive Taubin fit of the contact points (``taubin``): ignores the force direction.
 
@@ -246,6 +249,7 @@ class TaubinFit(SupervisedEstimator):
         return math.sqrt(self._r_var)
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)
 class WindowedTaubinFit(TaubinFit):
     """Taubin's fit over an exponential window (``taubin-window``): about the last second.
 

@@ -9,9 +9,10 @@ kind, missing field, wrong type, NaN or infinite number, a value outside its pla
 with :class:`MessageError`, whose ``reason`` is a short tag that receivers count. Extra fields
 are ignored so that a newer sender of the same version can add optional information.
 
-Messages are treated as immutable once built, but they are not frozen dataclasses: a frozen
-dataclass costs five times as much to build (``object.__setattr__`` per field), and master and
-slave build one each per 1 kHz tick — a fifth of a lock-step tick went into that.
+Messages are treated as immutable once built, but they are not frozen dataclasses (so not
+hashable either): a frozen dataclass costs five times as much to build (``object.__setattr__``
+per field), and master and slave build one each per 1 kHz tick — a fifth of a lock-step tick
+went into that.
 
 Examples
 --------

@@ -22,6 +22,7 @@ half a build cannot be mixed with edited sources). ``MMT_PURE=1`` forces the pur
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import hashlib
 import importlib.machinery
@@ -77,8 +78,40 @@ def _digest(path: Path) -> str:
 
 
 def _compiled_files(module: str) -> list[Path]:
-    src = _source(module)
-    return list(src.parent.glob(f"{src.stem}.*{_EXT[_EXT.rfind('.'):]}"))
+    # This interpreter's extension suffix exactly: a build for another Python is no build.
+    path = _source(module).with_suffix(_EXT)
+    return [path] if path.exists() else []
+
+
+def _imported(module: str, path: Path) -> set[str]:
+    """The ``mmt.<room>.<module>`` names ``path`` imports (absolute or relative)."""
+    package = module.rsplit(".", 1)[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                base = f"{package}.{base}" if base else package
+            found.add(base)
+            found.update(f"{base}.{a.name}" for a in node.names)
+    return {m for m in found
+            if m.count(".") == 2 and m.split(".")[0] == "mmt" and _source(m).exists()}
+
+
+def _depends(root: Path) -> list[str]:
+    """Every mmt module the compiled ones import, transitively (the types mypyc compiled
+    against: an edit there must make the build stale too)."""
+    seen, todo = set(COMPILED), list(COMPILED)
+    while todo:
+        module = todo.pop()
+        room, name = module.split(".")[1:]
+        for dep in _imported(module, root / room / f"{name}.py"):
+            if dep not in seen:
+                seen.add(dep)
+                todo.append(dep)
+    return sorted(seen)
 
 
 def _built_files() -> list[Path]:
@@ -97,17 +130,20 @@ class _SourceFirst:
         return importlib.util.spec_from_file_location(fullname, src, loader=loader)
 
 
-def _decide() -> str:
-    if os.environ.get("MMT_PURE"):
+def _decide(honour_env: bool = True) -> str:
+    if honour_env and os.environ.get("MMT_PURE"):
         return "pure (MMT_PURE is set)"
     built = [m for m in COMPILED if _compiled_files(m)]
     if not built:
         return "pure (not built: mmt-native build)"
     try:
-        recorded = json.loads(MANIFEST.read_text())["sources"]
-    except (OSError, ValueError, KeyError):
+        manifest = json.loads(MANIFEST.read_text())
+        recorded: dict[str, str] = manifest["sources"]
+    except (OSError, ValueError, KeyError, TypeError):
         return "pure (compiled files without a manifest: rebuild)"
-    stale = [m for m in COMPILED
+    if len(built) < len(COMPILED) or manifest.get("ext_suffix") != _EXT:
+        return "pure (an incomplete build, or one for another Python: rebuild)"
+    stale = [m for m in sorted(set(COMPILED) | set(recorded))
              if not _source(m).exists() or recorded.get(m) != _digest(_source(m))]
     if stale:
         names = ", ".join(m.rsplit(".", 1)[1] for m in stale[:4])
@@ -177,7 +213,10 @@ def build(verbose: bool = False) -> str:
         shutil.copytree(root / room, stage / "mmt" / room,
                         ignore=shutil.ignore_patterns("*.so", "*.json", "__pycache__"))
     paths = [f"mmt/{m.split('.', 1)[1].replace('.', '/')}.py" for m in COMPILED]
-    sources = {m: _digest(_source(m)) for m in COMPILED}
+    # Digests of what was staged (compiled or compiled against), not of the tree afterwards.
+    staged = stage / "mmt"
+    sources = {m: _digest(staged / m.split(".")[1] / f"{m.split('.')[2]}.py")
+               for m in _depends(staged)}
     log = work / "build.log"
     cwd = os.getcwd()
     os.chdir(stage)
@@ -204,7 +243,9 @@ def build(verbose: bool = False) -> str:
         for so in (lib / room).glob(f"*{_EXT}"):
             shutil.copy2(so, root / room / so.name)
     MANIFEST.write_text(json.dumps({"group": GROUP, "python": sys.version.split()[0],
-                                    "sources": sources}, indent=1) + "\n")
+                                    "ext_suffix": _EXT, "sources": sources}, indent=1) + "\n")
+    if not checkout:
+        shutil.rmtree(work, ignore_errors=True)
     return "compiled"
 
 
@@ -212,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     """``mmt-native build [--if-stale] [-v] | status | clean``."""
     args = sys.argv[1:] if argv is None else argv
     if args[:1] == ["build"]:
-        if "--if-stale" in args and _decide() == "compiled":
+        if "--if-stale" in args and _decide(honour_env=False) == "compiled":
             print("mmt-native: compiled modules are up to date")
             return 0
         build(verbose="-v" in args)

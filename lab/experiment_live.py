@@ -30,13 +30,17 @@ from mmt.common.ports import loopback_endpoint
 from mmt.slave.remote import env_from_arc
 
 from .children import Child
-from .experiment import CHECK_EVERY, Condition, Protocol, Trial, TrialResult
+from .experiment import CHECK_EVERY, Condition, Protocol, ProtocolError, Trial, TrialResult
 from .observer import ObserverParams, SensoryNoise, decide, perceive, stops
 from .report import load_master_csv
 
 __all__ = ["LiveLab"]
 
 ISOLATED = ["--no-multicast-scouting", "--cfg", "scouting/gossip/enabled:false"]
+# A condition's estimator settings that mmt-master takes on its command line.
+_MASTER_ESTIMATOR_FLAGS = {"delta": "--delta", "lambda_before": "--lambda-before",
+                           "lambda_after": "--lambda-after", "backend": "--rls-backend",
+                           "wall_is_contact": "--keep-at-walls"}
 
 
 class LiveLab:
@@ -45,6 +49,13 @@ class LiveLab:
     def __init__(self, proto: Protocol, workdir: Path, session: str = "lab") -> None:
         import zenoh
 
+        for cond in proto.conditions:  # before anything starts: refuse, never drop, a setting
+            unsupported = sorted(set(cond.estimator) - set(_MASTER_ESTIMATOR_FLAGS))
+            if unsupported:
+                raise ProtocolError(
+                    f"condition {cond.name}: estimator {', '.join(unsupported)} cannot be given "
+                    f"to mmt-master (live and human runs take "
+                    f"{', '.join(_MASTER_ESTIMATOR_FLAGS)}); run it in lock-step")
         self.proto = proto
         self.dir = workdir
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -100,11 +111,12 @@ class LiveLab:
         """``mmt-master`` options of ``cond``: its endpoint, mode and estimator settings."""
         args = ["-e", self.endpoints[cond.name], *ISOLATED, "--session", self.keys.session,
                 "--render", cond.mode, "--arc-length", f"{self.proto.arc_length}m"]
-        est = cond.estimator
-        for key, flag in (("delta", "--delta"), ("lambda_before", "--lambda-before"),
-                          ("lambda_after", "--lambda-after")):
-            if key in est:
-                args += [flag, str(est[key])]
+        for key, value in cond.estimator.items():
+            flag = _MASTER_ESTIMATOR_FLAGS[key]
+            if key == "wall_is_contact":
+                args += [flag] if value else []
+            else:
+                args += [flag, str(value)]
         return args
 
     def _explore(self, trial: Trial, params: ObserverParams, arc: Arc, seed: int,

@@ -31,3 +31,17 @@ def test_one_live_trial_through_the_proxy(tmp_path):
     assert len(recs) == 2
     slave_log = (tmp_path / "live" / "slave.log").read_text()
     assert "Traceback" not in slave_log
+
+
+def test_estimator_settings_mmt_master_cannot_take_are_refused(tmp_path):
+    import dataclasses
+
+    from mmt.lab.experiment import Condition, ProtocolError
+
+    base = load_protocol(DEFAULT_PROTOCOL)
+    proto = dataclasses.replace(base, conditions=(
+        Condition("ok", estimator={"delta": 1e-5, "backend": "filterpy"}),
+        Condition("windowed", estimator={"window": 40})))
+    with pytest.raises(ProtocolError, match="windowed: estimator window cannot be given"):
+        LiveLab(proto, tmp_path)  # refused before any process starts
+    assert not any(tmp_path.iterdir())

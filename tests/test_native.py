@@ -98,3 +98,25 @@ def test_a_changed_source_means_pure(tmp_path, monkeypatch):
     fake.write_text(json.dumps(manifest))
     monkeypatch.setattr(native, "MANIFEST", fake)
     assert native._decide().startswith("pure (sources changed since the build: haptic")
+
+
+def test_an_estimator_written_in_python_plugs_in(monkeypatch):
+    # The documented extension point (a SupervisedEstimator subclass in ESTIMATORS) must work
+    # compiled as well as pure: compiled classes are closed to Python subclasses unless opened.
+    from mmt.common.estimator import PaperRls
+    from mmt.common.estimators import ESTIMATORS
+    from mmt.lab.lockstep import LockstepConfig, simulate
+    from mmt.master.haptic import MasterConfig
+
+    class Counting(PaperRls):
+        calls = 0
+
+        def update(self, t, contact_point, force, surface, env_id=0):
+            Counting.calls += 1
+            return super().update(t, contact_point, force, surface, env_id)
+
+    monkeypatch.setitem(ESTIMATORS, "counting", Counting)
+    res = simulate(LockstepConfig(duration=2.0, seed=4,
+                                  master=MasterConfig(estimator_name="counting")))
+    assert Counting.calls == res.counters.state_received > 1000
+    assert abs(res.column("r")[-1] - 0.09) < 0.09 * 0.01  # and it estimates as PaperRls does
