@@ -189,7 +189,13 @@ class _Link:
                 print("note: the middle ignored the first SIGTERM; sent another",
                       file=sys.stderr)
                 self.proc.terminate()
-                self.proc.wait(timeout=10)
+                try:
+                    self.proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    print("note: the middle ignored a second SIGTERM too; killed (its status "
+                          "is lost)", file=sys.stderr)
+                    self.proc.kill()
+                    self.proc.wait()
             if self.status_file.stat().st_size:
                 status = json.loads(self.status_file.read_text())
         self.status_file.unlink()
