@@ -13,11 +13,17 @@ when a source changed)::
     mmt-native build [--if-stale]    # or: make native
     mmt-native status                # compiled, or pure and why
 
-Safety net: the build records a hash of every compiled source in ``common/native.json``. On
-import, :func:`guard` (called by each room's ``__init__``) compares them with the sources on
-disk; if any differs — someone edited a module and did not rebuild — *all* compiled modules are
-ignored and the sources are imported instead (compiled modules call each other directly, so
-half a build cannot be mixed with edited sources). ``MMT_PURE=1`` forces the pure modules.
+Safety net: the build records in ``common/native.json`` this interpreter's extension suffix
+and a hash of every compiled source and of every mmt module they import (the types they were
+compiled against). On import, :func:`guard` (called by each room's ``__init__``) compares them
+with the files on disk; if any differs — someone edited a module and did not rebuild — or the
+build is incomplete or for another Python, *all* compiled modules are ignored and the sources
+are imported instead (compiled modules call each other directly, so half a build cannot be
+mixed with edited sources). ``MMT_PURE=1`` forces the pure modules.
+
+Compiled, two things differ for a caller of the Python API: annotations are enforced at run
+time (an ``int`` field refuses ``30.0`` or ``numpy.int64``), and compiled classes take no
+Python subclasses, except the estimators (``mypyc_attr(allow_interpreted_subclasses=True)``).
 """
 
 from __future__ import annotations
