@@ -61,6 +61,9 @@ def build_parser() -> ArgumentParser:
                        help="endpoint of the slave side to connect to (repeatable, required)")
     group.add_argument("--keys", default="mmt/**",
                        help="key expression forwarded both ways (default: mmt/**)")
+    group.add_argument("--no-liveliness", action="store_true",
+                       help="do not mirror liveliness tokens on --keys across (mirrored by "
+                            "default, undelayed: a peer's death is seen on the far side at once)")
     group.add_argument("--up", metavar="NETEM", default=None,
                        help='impairment listen side -> upstream, tc netem syntax, e.g. '
                             '"delay 50ms 2ms loss 1%%" (default: the profile\'s, else forward '
@@ -189,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         control_key=control_key(args.session),
         settings={"listen": args.listen, "connect": args.connect, "upstream": args.upstream,
                   "profile": args.profile},
+        liveliness=not args.no_liveliness,
     )
     print(f"{PROG}: ready", flush=True)
 

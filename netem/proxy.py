@@ -24,7 +24,9 @@ that does not parse is refused with a one-line ``reply_err`` and changes nothing
 the attachment ``mmt-netem/ecn-ce`` if it has none (Zenoh has no ECN field; a sample that has
 an attachment is delivered unchanged, and counted as marked either way).
 
-Not forwarded in this version: queries and replies, and liveliness tokens (see the README).
+Liveliness tokens on ``keys`` are mirrored across (:mod:`mmt.netem.liveliness`; not delayed:
+a token is session state, not a sample), so a peer's death is seen on the far side at once.
+Not forwarded: queries and replies (see the README).
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ import zenoh
 from mmt.common.cli import isolate
 
 from .link import NetemLink
+from .liveliness import LivelinessMirror
 from .spec import NetemSpec
 
 __all__ = ["ECN_MARK", "DelayProxy", "LatenessStats", "isolate_config"]
@@ -373,6 +376,9 @@ class DelayProxy:
         If given, a queryable on both sessions takes runtime changes (see the module notes).
     settings : dict or None
         Extra items (endpoints, ...) reported by :meth:`status`.
+    liveliness : bool
+        Mirror the liveliness tokens on ``keys`` across (default; see
+        :mod:`mmt.netem.liveliness`).
     """
 
     def __init__(
@@ -390,6 +396,7 @@ class DelayProxy:
         status_key: str | None = None,
         control_key: str | None = None,
         settings: dict[str, Any] | None = None,
+        liveliness: bool = True,
     ) -> None:
         self.sessions = (listen_session, upstream_session)
         self.keys = keys
@@ -411,6 +418,8 @@ class DelayProxy:
                              express)
         self.down = _Direction("down", link(down, 1), upstream_session, listen_session, keys,
                                clock, express)
+        self.liveliness = (LivelinessMirror(listen_session, upstream_session, keys)
+                           if liveliness else None)
         self.status_key = status_key
         self._queryables: list[Any] = []
         self.control_key = control_key
@@ -483,6 +492,10 @@ class DelayProxy:
             **self.settings,
             "uptime_s": round(self.clock() - self._started, 3),
             "changes": self.changes,
+            "liveliness": None if self.liveliness is None else {
+                "mirrored": self.liveliness.mirrored,
+                "toward_listen": self.liveliness.keys()[0],
+                "toward_upstream": self.liveliness.keys()[1]},
             "up": self.up.status(),
             "down": self.down.status(),
         }
@@ -514,6 +527,8 @@ class DelayProxy:
             self._closed = True
         self.up.stop()
         self.down.stop()
+        if self.liveliness is not None:
+            self.liveliness.close()
         for q in self._queryables:
             try:
                 q.undeclare()
