@@ -44,6 +44,7 @@ class LivelinessMirror:
         self._held: tuple[dict[str, Any], dict[str, Any]] = ({}, {})
         self._closed = False
         self.mirrored = 0  # tokens mirrored so far, both directions
+        self.errors = 0  # tokens that could not be declared on the other side
         self._subscribers = [
             s.liveliness().declare_subscriber(keys, self._callback(i), history=True)
             for i, s in enumerate(self.sessions)
@@ -63,7 +64,12 @@ class LivelinessMirror:
             held = self._held[target]
             if alive and key not in held:
                 held[key] = None
-                held[key] = self.sessions[target].liveliness().declare_token(key)
+                try:
+                    held[key] = self.sessions[target].liveliness().declare_token(key)
+                except Exception:  # refused (an ACL) or the session is closing: count it
+                    del held[key]
+                    self.errors += 1
+                    return
                 self.mirrored += 1
             elif not alive and key in held:
                 token = held.pop(key)

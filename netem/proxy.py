@@ -494,6 +494,7 @@ class DelayProxy:
             "changes": self.changes,
             "liveliness": None if self.liveliness is None else {
                 "mirrored": self.liveliness.mirrored,
+                "errors": self.liveliness.errors,
                 "toward_listen": self.liveliness.keys()[0],
                 "toward_upstream": self.liveliness.keys()[1]},
             "up": self.up.status(),
