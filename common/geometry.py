@@ -13,8 +13,9 @@ Angles ψ are measured from the vertical (+y) toward +x; the top point is ψ = 0
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from typing import NamedTuple
+
+from .values import Value
 
 __all__ = ["Arc", "ContactResult", "contact", "NO_CONTACT", "SURFACE", "WALL"]
 
@@ -63,15 +64,15 @@ class Arc(NamedTuple):
         return self.cx + self.radius * math.sin(psi), self.cy + self.radius * math.cos(psi)
 
 
-class ContactResult:
+class ContactResult(Value):
     """Force on the probe, the surface point under it, and which parts it touches.
 
-    A plain slotted class, not a named tuple: :func:`contact` runs several times per tick, and
-    compiled (:mod:`mmt.common.native`) a plain class is built ten times faster than a tuple
-    subclass. It still compares, prints and unpacks like one.
+    A plain slotted class, not a named tuple (see :mod:`mmt.common.values`): :func:`contact`
+    runs several times per tick. It still compares, prints and unpacks like one.
     """
 
-    __slots__ = ("fx", "fy", "surface_x", "surface_y", "flags", "penetration")
+    FIELDS = ("fx", "fy", "surface_x", "surface_y", "flags", "penetration")
+    __slots__ = FIELDS
 
     def __init__(self, fx: float, fy: float, surface_x: float, surface_y: float, flags: int,
                  penetration: float) -> None:
@@ -85,19 +86,6 @@ class ContactResult:
 
     def astuple(self) -> tuple[float, float, float, float, int, float]:
         return (self.fx, self.fy, self.surface_x, self.surface_y, self.flags, self.penetration)
-
-    def __iter__(self) -> Iterator[float]:
-        return iter(self.astuple())
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, ContactResult) and self.astuple() == other.astuple()
-
-    def __hash__(self) -> int:
-        return hash(self.astuple())
-
-    def __repr__(self) -> str:
-        return ("ContactResult(fx={!r}, fy={!r}, surface_x={!r}, surface_y={!r}, flags={!r}, "
-                "penetration={!r})".format(*self.astuple()))
 
 
 def _push(k: float, b: float, pen: float, vn: float) -> float:

@@ -48,6 +48,7 @@ __all__ = ["COMPILED", "guard", "status", "build", "main"]
 # loop), and what they call per tick. They must type-check under mypy. Not messages: mypyc
 # mishandles the ClassVar KIND of its dataclasses (a field default, at import).
 COMPILED = (
+    "mmt.common.values",
     "mmt.common.geometry",
     "mmt.common.rls",
     "mmt.common.estimator",

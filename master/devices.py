@@ -8,11 +8,12 @@ integrates a hand holding a handle, so the loop can run without one.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+
+from mmt.common.values import Value
 
 __all__ = ["DeviceReading", "HapticDevice", "OperatorConfig", "SimulatedOperator",
            "PHANTOM_OMNI_MAX_FORCE"]
@@ -20,14 +21,15 @@ __all__ = ["DeviceReading", "HapticDevice", "OperatorConfig", "SimulatedOperator
 PHANTOM_OMNI_MAX_FORCE = 3.3  # N, the Omni's peak force
 
 
-class DeviceReading:
+class DeviceReading(Value):
     """Handle position and velocity (m, m/s) and whether its button is pressed.
 
-    A plain slotted class (built every tick; see :class:`mmt.common.geometry.ContactResult`);
-    it compares, prints and unpacks like the named tuple it was.
+    A plain slotted class (built every tick; see :mod:`mmt.common.values`); it compares,
+    prints and unpacks like the named tuple it was.
     """
 
-    __slots__ = ("x", "y", "vx", "vy", "button")
+    FIELDS = ("x", "y", "vx", "vy", "button")
+    __slots__ = FIELDS
 
     def __init__(self, x: float, y: float, vx: float, vy: float, button: bool = False) -> None:
         self.x = x
@@ -38,19 +40,6 @@ class DeviceReading:
 
     def astuple(self) -> tuple[float, float, float, float, bool]:
         return (self.x, self.y, self.vx, self.vy, self.button)
-
-    def __iter__(self) -> Iterator[float]:
-        return iter(self.astuple())
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, DeviceReading) and self.astuple() == other.astuple()
-
-    def __hash__(self) -> int:
-        return hash(self.astuple())
-
-    def __repr__(self) -> str:
-        return "DeviceReading(x={!r}, y={!r}, vx={!r}, vy={!r}, button={!r})".format(
-            *self.astuple())
 
 
 class HapticDevice(Protocol):
