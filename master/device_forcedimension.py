@@ -15,11 +15,10 @@ the user and z up; this planar experiment maps device y â†’ our x and device z â
 
 from __future__ import annotations
 
-import math
 from types import ModuleType
 from typing import Any
 
-from .devices import DeviceReading
+from .devices import DeviceReading, limit_force
 
 __all__ = ["ForceDimensionDevice"]
 
@@ -67,11 +66,7 @@ class ForceDimensionDevice:
         return DeviceReading(x, y, self._v[1], self._v[2], bool(d.getButton(0, self._id)))
 
     def command(self, t: float, fx: float, fy: float) -> None:
-        mag = math.hypot(fx, fy)
-        if not math.isfinite(mag):
-            fx = fy = 0.0
-        elif mag > self.max_force:
-            fx, fy = fx * self.max_force / mag, fy * self.max_force / mag
+        fx, fy = limit_force(fx, fy, self.max_force)
         # hold the handle in the plane of the experiment (device x = origin x)
         fplane = max(-1.0, min(1.0, self.plane_stiffness * (self.origin[0] - self._p[0])))
         self._f[0], self._f[1], self._f[2] = fplane, fx, fy

@@ -19,11 +19,10 @@ a soft spring, ``plane_stiffness``.
 
 from __future__ import annotations
 
-import math
 from types import ModuleType
 from typing import Any
 
-from .devices import PHANTOM_OMNI_MAX_FORCE, DeviceReading
+from .devices import PHANTOM_OMNI_MAX_FORCE, DeviceReading, limit_force
 
 __all__ = ["OmniDevice"]
 
@@ -96,11 +95,7 @@ class OmniDevice:
         return DeviceReading(x, y, self._v[0], self._v[1], self._button)
 
     def command(self, t: float, fx: float, fy: float) -> None:
-        mag = math.hypot(fx, fy)
-        if not math.isfinite(mag):
-            fx = fy = 0.0
-        elif mag > self.max_force:
-            fx, fy = fx * self.max_force / mag, fy * self.max_force / mag
+        fx, fy = limit_force(fx, fy, self.max_force)
         self._force = (fx, fy)
 
     def close(self) -> None:

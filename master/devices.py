@@ -15,7 +15,7 @@ import numpy as np
 
 from mmt.common.values import Value
 
-__all__ = ["DeviceReading", "HapticDevice", "OperatorConfig", "SimulatedOperator",
+__all__ = ["DeviceReading", "HapticDevice", "limit_force", "OperatorConfig", "SimulatedOperator",
            "PHANTOM_OMNI_MAX_FORCE"]
 
 PHANTOM_OMNI_MAX_FORCE = 3.3  # N, the Omni's peak force
@@ -40,6 +40,20 @@ class DeviceReading(Value):
 
     def astuple(self) -> tuple[float, float, float, float, bool]:
         return (self.x, self.y, self.vx, self.vy, self.button)
+
+
+def limit_force(fx: float, fy: float, max_force: float) -> tuple[float, float]:
+    """(fx, fy) scaled down to at most ``max_force`` N; zero if not finite.
+
+    What a device adapter applies last, whatever the loop sent (the loop's own
+    :class:`~mmt.master.rendering.ForceGate` has already clamped, and counts it).
+    """
+    mag = math.hypot(fx, fy)
+    if not math.isfinite(mag):
+        return 0.0, 0.0
+    if mag > max_force:
+        return fx * max_force / mag, fy * max_force / mag
+    return fx, fy
 
 
 class HapticDevice(Protocol):
