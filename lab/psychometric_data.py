@@ -157,6 +157,17 @@ def fit_counts(c: Counts, options: FitOptions | None = None) -> FitResult:
     return fit(c.delta_r_mm, c.trials - c.more_convex, c.trials, options)
 
 
+def _fit_or_fail(c: Counts, options: FitOptions | None, where: str) -> FitResult:
+    """:func:`fit_counts`; bad data become a :class:`DataError` saying ``where``. A missing
+    engine is not about the data and goes up as it is."""
+    try:
+        return fit_counts(c, options)
+    except EngineUnavailable:
+        raise
+    except ValueError as err:
+        raise DataError(f"{where}: {err}") from None
+
+
 @dataclass
 class ConditionFit:
     """A pooled fit of one condition and its intervals.
@@ -226,12 +237,7 @@ def analyse(pooled: dict[str, Counts], options: FitOptions | None = None, runs: 
     for i, (name, counts) in enumerate(sorted(pooled.items())):
         if r_ref_mm is not None:
             counts.r_ref_mm = r_ref_mm
-        try:
-            f = fit_counts(counts, options)
-        except EngineUnavailable:
-            raise
-        except ValueError as err:
-            raise DataError(f"condition {name}: {err}") from None
+        f = _fit_or_fail(counts, options, f"condition {name}")
         boot = bootstrap(f, runs, seed=seed + i, options=options) if runs > 0 and ml else None
         out[name] = ConditionFit(name, counts, f, boot)
     return out
@@ -256,13 +262,8 @@ def compare_subjects(per_subject: dict[str, dict[str, Counts]], a: str, b: str,
             if np.unique(counts.delta_r_mm).size < 2:
                 skipped.append(f"{sub}/{cond}")  # e.g. a run still in progress: no fit
                 continue
-            try:
-                f = fit_counts(counts, options)
-            except EngineUnavailable:
-                raise
-            except ValueError as err:
-                raise DataError(f"subject {sub}, condition {cond}: {err}") from None
-            rows.setdefault(sub, {})[cond] = f
+            rows.setdefault(sub, {})[cond] = _fit_or_fail(counts, options,
+                                                          f"subject {sub}, condition {cond}")
     subjects = sorted(rows, key=lambda s: (len(s), s))
     result: dict[str, Any] = {"a": a, "b": b, "paired": paired,
                               "subjects": {s: {c: {"pse_mm": f.pse, "jnd_mm": f.jnd,
