@@ -237,9 +237,10 @@ def cmd_run(args: Any) -> int:
     if not args.live:
         from mmt.common import native
 
-        if native.status() != "compiled":  # the same results, 3.6x slower: say so, once
-            print(f"mmt-lab: lock-step on the {native.status()} modules; `mmt-native build` "
-                  "makes it about 3.6x faster", file=sys.stderr)
+        modules = native.status()
+        if modules != "compiled":  # the same results, 3.6x slower: say so, once
+            print(f"mmt-lab: lock-step on the {modules} modules; `mmt-native build` makes it "
+                  "about 3.6x faster", file=sys.stderr)
     if args.live:
         from .experiment_live import LiveLab
 

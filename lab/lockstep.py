@@ -108,15 +108,20 @@ def simulate(config: LockstepConfig) -> LockstepResult:
     return LockstepResult(config, records, master.counters, dict(rejected))
 
 
+def _reject(err: MessageError, kind: str, rejects: Counter[str] | None) -> None:
+    """Count a message that does not fit as ``<kind>/<reason>`` and drop it, as a process's
+    subscriber does — or raise it if there is nothing to count it in."""
+    if rejects is None:
+        raise err
+    rejects[f"{kind}/{err.reason}"] += 1
+
+
 def _checked(payload: bytes, kind: type[M], rejects: Counter[str] | None) -> M | None:
-    """``decode``; a message that does not fit is counted in ``rejects`` and dropped (None),
-    as a process's subscriber does — or raised if there is nothing to count it in."""
+    """``decode``, or None for a rejected message (:func:`_reject`)."""
     try:
         return decode(payload, kind)
     except MessageError as err:
-        if rejects is None:
-            raise
-        rejects[f"{kind.KIND}/{err.reason}"] += 1
+        _reject(err, kind.KIND, rejects)
         return None
 
 
@@ -124,10 +129,8 @@ def _decode_down(payload: bytes, rejects: Counter[str] | None) -> State | Estima
     try:
         return decode(payload, State)
     except MessageError as err:
-        if err.reason != "kind":
-            if rejects is None:
-                raise
-            rejects[f"state/{err.reason}"] += 1
+        if err.reason != "kind":  # a state that does not fit; another kind may be an estimate
+            _reject(err, "state", rejects)
             return None
     return _checked(payload, Estimate, rejects)
 

@@ -76,10 +76,13 @@ class LivelinessMirror:
                 if token is not None:
                     token.undeclare()
 
-    def keys(self) -> tuple[list[str], list[str]]:
-        """The keys mirrored onto each session now (a's, b's)."""
+    def status(self) -> dict[str, Any]:
+        """Counters, and the keys mirrored now onto the listen side (a) and the upstream
+        side (b)."""
         with self._lock:
-            return sorted(self._held[0]), sorted(self._held[1])
+            return {"mirrored": self.mirrored, "errors": self.errors,
+                    "toward_listen": sorted(self._held[0]),
+                    "toward_upstream": sorted(self._held[1])}
 
     def close(self) -> None:
         """Stop mirroring and withdraw every mirrored token (idempotent)."""

@@ -492,11 +492,7 @@ class DelayProxy:
             **self.settings,
             "uptime_s": round(self.clock() - self._started, 3),
             "changes": self.changes,
-            "liveliness": None if self.liveliness is None else {
-                "mirrored": self.liveliness.mirrored,
-                "errors": self.liveliness.errors,
-                "toward_listen": self.liveliness.keys()[0],
-                "toward_upstream": self.liveliness.keys()[1]},
+            "liveliness": None if self.liveliness is None else self.liveliness.status(),
             "up": self.up.status(),
             "down": self.down.status(),
         }
