@@ -142,8 +142,8 @@ def run_master(session: Any, controller: MasterController, keys: Keys, *,
         if not closing.is_set():
             controller.set_peer_alive(alive)
 
-    # A token only crosses a direct link (the proxy forwards samples, not tokens): behind a
-    # proxy, staleness of the data is what fades the force.
+    # The slave's token arrives directly or mirrored by mmt-netem; a slave alive but silent
+    # (stopped, a link down) keeps its token, and staleness of the data fades the force then.
     alive_sub = watch_alive(session, keys.alive("slave"), peer_changed)
 
     def status(window: int | None = WINDOW) -> dict[str, Any]:
